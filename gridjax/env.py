@@ -1,0 +1,218 @@
+"""The thesis's gridworld (A.2.1 InitEnvironment, A.2.5 StartTrial, A.2.8 StepEnv) in
+gymnax's shape: ``obs, state = env.reset(key, params)`` and
+``obs, state, reward, terminated, truncated, info = env.step(key, state, action, params)``.
+
+- Observation: the agent's position, ``int32[2]`` (row, column). Agents derive their own
+  features from it and from ``state.grid`` (see :mod:`gridjax.features`).
+- Action: ``int32`` scalar, 0 North (row − 1), 1 East (column + 1), 2 South, 3 West. Any
+  other value is "no move" (the listing's DecodeAction), which costs the step penalty.
+- Reward: ``obstacle_penalty`` for a move into an obstacle or off the grid (the agent stays),
+  ``goal_reward`` for a move onto the goal, ``step_penalty`` otherwise. Floats follow JAX's
+  default dtype (float32, or float64 with ``jax_enable_x64``).
+- An episode terminates when the agent is on the goal cell after a step (as the A.3 scripts
+  test it) and is truncated after ``max_steps`` steps.
+
+A *trial* is a sequence of episodes on one map. ``reset`` starts a trial; each episode starts
+with :meth:`GridWorld.start_episode` (StartTrial): on a static map the agent is put on a start
+cell drawn uniformly (or, with none, on a uniformly drawn empty cell); on a dynamic one
+(``dynamic_period`` > 0) the obstacles are first redrawn, with the trial's start and goal,
+before every ``dynamic_period``-th episode (counted from 1, so period 1 redraws before every
+episode). ``step`` starts the next episode by itself when one ends (gymnax's auto-reset).
+"""
+
+from __future__ import annotations
+
+import chex
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from gridjax import maps
+from gridjax.validation import check_range, concrete
+
+NUM_ACTIONS = 4
+MOVES = np.array([[-1, 0], [0, 1], [1, 0], [0, -1]], dtype=np.int32)
+"""Row and column change of each action: North, East, South, West (DecodeAction, A.2.9)."""
+
+
+@chex.dataclass(frozen=True)
+class EnvParams:
+    """Environment parameters, every one a (traceable) number. Defaults are the thesis's
+    for its maximising agents (A.3.1); its forgetting agent uses +5, +1, −1000 (A.3.2).
+
+    ``dynamic_period`` 0 is a static map; ``density`` is used when a map is generated.
+    Concrete values are checked on construction: ``max_steps`` ≥ 1, ``dynamic_period`` ≥ 0
+    (both integers), ``density`` in [0, 1], rewards finite.
+    """
+    obstacle_penalty: float = -5.0
+    step_penalty: float = -1.0
+    goal_reward: float = 1000.0
+    max_steps: int = 5000
+    dynamic_period: int = 0
+    density: float = 0.2
+
+    def __post_init__(self):
+        for name in ("obstacle_penalty", "step_penalty", "goal_reward"):
+            check_range(name, getattr(self, name))
+        check_range("max_steps", self.max_steps, 1, integer=True)
+        check_range("dynamic_period", self.dynamic_period, 0, integer=True)
+        check_range("density", self.density, 0, 1)
+
+
+@chex.dataclass(frozen=True)
+class EnvState:
+    """The environment between steps.
+
+    grid: int8[H, W], the current map (it changes in a dynamic trial).
+    position: int32[2], the agent's cell.
+    start, goal: int32[2], the trial's start cell (the one a dynamic map keeps) and goal.
+    time: int32, steps taken in this episode.
+    episode: int32, episodes started in this trial (1 during the first).
+    map_failures: int32, map draws that found no map with a path within the attempt bound
+        (the map before it is then kept); 0 unless the density is close to impossible.
+    """
+    grid: jax.Array
+    position: jax.Array
+    start: jax.Array
+    goal: jax.Array
+    time: jax.Array
+    episode: jax.Array
+    map_failures: jax.Array
+
+
+def _choose_start(key, grid: jax.Array) -> jax.Array:
+    """A start cell drawn uniformly, or with none an empty cell (StartTrial, A.2.5)."""
+    starts = grid == maps.START
+    candidates = jnp.where(starts.any(), starts, grid == maps.EMPTY).ravel()
+    count = jnp.cumsum(candidates)
+    pick = jnp.floor(jax.random.uniform(key) * count[-1]).astype(count.dtype)
+    flat = jnp.searchsorted(count, pick, side="right")
+    return jnp.stack(jnp.divmod(flat, grid.shape[1])).astype(jnp.int32)
+
+
+def _distinct_cells(key, height: int, width: int):
+    """A goal drawn uniformly and a start drawn uniformly among the other cells."""
+    k_goal, k_start = jax.random.split(key)
+    goal = jax.random.randint(k_goal, (), 0, height * width)
+    start = jax.random.randint(k_start, (), 0, height * width - 1)
+    start = start + (start >= goal)
+    as_cell = lambda flat: jnp.stack(jnp.divmod(flat, width)).astype(jnp.int32)
+    return as_cell(start), as_cell(goal)
+
+
+class GridWorld:
+    """A ``height`` × ``width`` gridworld; the sizes, the map generator (``"blob"``, the
+    thesis's, or ``"iid"``) and the attempt bound are static, everything else is traced.
+
+    A dynamic trial's start and goal are drawn distinct: in the listing a trial whose start
+    equals its goal never finds a map and runs for ever, so its results hold no such trial.
+    """
+
+    num_actions = NUM_ACTIONS
+
+    def __init__(self, height: int, width: int, generator: str = "blob",
+                 max_attempts: int = maps.DEFAULT_MAX_ATTEMPTS):
+        if height < 2 or width < 2:
+            raise ValueError(f"size: a gridworld must be at least 2x2, got {height}x{width}")
+        if generator not in maps.GENERATORS:
+            raise ValueError(f"generator: {generator!r} is not one of {maps.GENERATORS}")
+        self.height, self.width = height, width
+        self.generator, self.max_attempts = generator, max_attempts
+
+    @property
+    def default_params(self) -> EnvParams:
+        return EnvParams()
+
+    def _sample(self, key, params: EnvParams, start, goal, active) -> maps.MapSample:
+        return maps.sample_map(key, self.height, self.width, params.density, start, goal,
+                               generator=self.generator, max_attempts=self.max_attempts,
+                               active=active)
+
+    def reset(self, key, params: EnvParams, grid=None):
+        """Start a trial (InitEnvironment, A.2.1, then the first StartTrial) and return
+        ``(obs, state)``. On ``grid`` when given (a dynamic trial keeps its goal and the
+        start cell drawn here), else on a fresh random map: for a static trial one drawn as
+        RandomMap(Size, Density) draws it, start and goal included; for a dynamic one with a
+        start and goal drawn first, as InitEnvironment does."""
+        k_map, k_cells, k_start, k_episode = jax.random.split(key, 4)
+        dynamic = jnp.asarray(params.dynamic_period) > 0
+        if grid is None:
+            start, goal = _distinct_cells(k_cells, self.height, self.width)
+            static_map = self._sample(k_map, params, None, None, ~dynamic)
+            dynamic_map = self._sample(k_map, params, start, goal, dynamic)
+            grid = jnp.where(dynamic, dynamic_map.grid, static_map.grid)
+            failures = jnp.where(dynamic, ~dynamic_map.found, ~static_map.found)
+            self._raise_if_failed(failures, params)
+        else:
+            if isinstance(grid, str) or concrete(grid) is not None:
+                grid = maps.parse(grid)
+                maps.check_playable(grid)
+            grid = jnp.asarray(grid, jnp.int8)
+            if grid.shape != (self.height, self.width):
+                raise ValueError(f"map: shape {grid.shape[0]}x{grid.shape[1]} does not fit "
+                                 f"this {self.height}x{self.width} gridworld")
+            failures = jnp.asarray(False)
+        first = _choose_start(k_start, grid)
+        state = EnvState(grid=grid, position=first, start=first,
+                         goal=maps.goal_position(grid), time=jnp.int32(0),
+                         episode=jnp.int32(0), map_failures=failures.astype(jnp.int32))
+        state = self.start_episode(k_episode, state, params)
+        return state.position, state
+
+    def _raise_if_failed(self, failures, params: EnvParams) -> None:
+        if concrete(failures) is not None and np.any(failures):
+            raise ValueError(
+                f"density: {float(np.max(params.density)):g} leaves no path from start to "
+                f"goal: no {self.height}x{self.width} map with one was found in "
+                f"{self.max_attempts} attempts; lower it")
+
+    def start_episode(self, key, state: EnvState, params: EnvParams, active=True) -> EnvState:
+        """StartTrial (A.2.5): count the episode, redraw a dynamic map when its period has
+        elapsed (keeping start and goal), and put the agent on a start cell. With ``active``
+        false (traced) the state comes back unchanged and no map is drawn, so under ``vmap``
+        only the lanes whose episode ended pay for a new map."""
+        k_map, k_start = jax.random.split(key)
+        episode = state.episode + 1
+        period = params.dynamic_period
+        redraw = (jnp.asarray(active) & (jnp.asarray(period) > 0)
+                  & (episode % jnp.maximum(period, 1) == 0))
+        sample = self._sample(k_map, params, state.start, state.goal, redraw)
+        grid = jnp.where(redraw & sample.found, sample.grid, state.grid)
+        new = state.replace(grid=grid, position=_choose_start(k_start, grid),
+                            time=jnp.int32(0), episode=episode,
+                            map_failures=state.map_failures + (redraw & ~sample.found))
+        return jax.tree_util.tree_map(lambda a, b: jnp.where(active, a, b), new, state)
+
+    def step_env(self, state: EnvState, action, params: EnvParams):
+        """StepEnv (A.2.8) without starting a new episode: returns
+        ``(obs, state, reward, terminated, truncated)``."""
+        action = jnp.asarray(action, jnp.int32)
+        valid = (action >= 0) & (action < NUM_ACTIONS)
+        move = jnp.where(valid, jnp.asarray(MOVES)[jnp.clip(action, 0, NUM_ACTIONS - 1)], 0)
+        target = state.position + move
+        inside = ((target >= 0) & (target < jnp.array([self.height, self.width]))).all()
+        code = state.grid[jnp.clip(target[0], 0, self.height - 1),
+                          jnp.clip(target[1], 0, self.width - 1)]
+        blocked = ~inside | (code == maps.OBSTACLE)
+        at_goal = ~blocked & (code == maps.GOAL)
+        reward = jnp.where(blocked, params.obstacle_penalty,
+                           jnp.where(at_goal, params.goal_reward, params.step_penalty))
+        reward = jnp.asarray(reward, jnp.result_type(float))
+        position = jnp.where(blocked, state.position, target)
+        time = state.time + 1
+        state = state.replace(position=position, time=time)
+        terminated = state.grid[position[0], position[1]] == maps.GOAL
+        truncated = ~terminated & (time >= params.max_steps)
+        return position, state, reward, terminated, truncated
+
+    def step(self, key, state: EnvState, action, params: EnvParams):
+        """One step, then, if the episode ended, the next episode's start (auto-reset).
+
+        Returns ``(obs, state, reward, terminated, truncated, info)``; when the episode
+        ended, ``obs`` and ``state`` are the new episode's and ``info["final_observation"]``
+        is the position the step reached (always that position, ended or not).
+        """
+        final_obs, state, reward, terminated, truncated = self.step_env(state, action, params)
+        state = self.start_episode(key, state, params, active=terminated | truncated)
+        return state.position, state, reward, terminated, truncated, {
+            "final_observation": final_obs}

@@ -1,0 +1,311 @@
+"""Gridworld maps: codes, parsing, the thesis's random map generator and BFS distances.
+
+A map is an ``int8[height, width]`` array of codes (thesis A.2.1): ``EMPTY`` 0,
+``OBSTACLE`` 1, ``GOAL`` 2 (exactly one) and ``START`` 3 (zero or more). Rows are the
+thesis's ``x`` (North is row − 1), columns its ``y``; indices are 0-based.
+
+Everything here except :func:`parse` and :func:`to_text` is a pure JAX function: it can be
+jitted and vmapped, and sizes (``height``, ``width``) are its only static arguments.
+"""
+
+from __future__ import annotations
+
+from typing import NamedTuple
+
+import chex
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from gridjax.validation import check_range
+
+EMPTY = 0
+OBSTACLE = 1
+GOAL = 2
+START = 3
+
+GENERATORS = ("blob", "iid")
+"""Random map generators: the thesis's blob generator (A.2.2) and iid obstacles."""
+
+DEFAULT_MAX_ATTEMPTS = 1000
+"""Maps drawn before a generator gives up looking for one with a path."""
+
+_TEXT_CODES = {".": EMPTY, "0": EMPTY, "#": OBSTACLE, "1": OBSTACLE,
+               "G": GOAL, "2": GOAL, "S": START, "3": START}
+_CODE_TEXT = ".#GS"
+
+
+# ----------------------------------------------------------------------------- parsing
+
+def parse(map_like) -> np.ndarray:
+    """Validate a map and return it as an ``int8`` NumPy array.
+
+    ``map_like`` is a 2-D array of codes 0–3, or text with one row per line, each cell a
+    character: ``.`` or ``0`` empty, ``#`` or ``1`` obstacle, ``G`` or ``2`` goal, ``S`` or
+    ``3`` start (spaces are ignored). Raises ``ValueError`` naming what is wrong and where:
+    a shape other than 2-D of at least 2×2, a code outside 0–3, or not exactly one goal.
+    """
+    if isinstance(map_like, str):
+        grid = _parse_text(map_like)
+    else:
+        grid = np.asarray(map_like)
+        if grid.ndim != 2:
+            raise ValueError(f"map: expected a 2-D array, got {grid.ndim} dimensions "
+                             f"(shape {grid.shape})")
+        if grid.dtype == bool or not (np.issubdtype(grid.dtype, np.integer)
+                                      or np.issubdtype(grid.dtype, np.floating)):
+            raise ValueError(f"map: expected integer codes 0-3, got dtype {grid.dtype}")
+        bad = np.argwhere(~np.isin(grid, (EMPTY, OBSTACLE, GOAL, START)))
+        if len(bad):
+            row, col = bad[0]
+            raise ValueError(f"map: code {grid[row, col].item()!r} at row {row}, column {col} is not "
+                             f"one of 0 (empty), 1 (obstacle), 2 (goal), 3 (start)")
+        grid = grid.astype(np.int8)
+    if grid.shape[0] < 2 or grid.shape[1] < 2:
+        raise ValueError(f"map: must be at least 2x2, got {grid.shape[0]}x{grid.shape[1]}")
+    goals = np.argwhere(grid == GOAL)
+    if len(goals) != 1:
+        where = ", ".join(f"(row {r}, column {c})" for r, c in goals[:5])
+        raise ValueError(f"map: must have exactly one goal (code 2), found {len(goals)}"
+                         + (f" at {where}" if len(goals) else ""))
+    return grid
+
+
+def _parse_text(text: str) -> np.ndarray:
+    rows = [line.replace(" ", "").replace("\t", "") for line in text.strip().splitlines()]
+    rows = [row for row in rows if row]
+    if not rows:
+        raise ValueError("map: the text holds no rows")
+    for r, row in enumerate(rows):
+        if len(row) != len(rows[0]):
+            raise ValueError(f"map: row {r} has {len(row)} cells, row 0 has {len(rows[0])}")
+        for c, char in enumerate(row):
+            if char not in _TEXT_CODES:
+                raise ValueError(f"map: character {char!r} at row {r}, column {c} is not one "
+                                 f"of '.' or '0' (empty), '#' or '1' (obstacle), 'G' or '2' "
+                                 f"(goal), 'S' or '3' (start)")
+    return np.array([[_TEXT_CODES[ch] for ch in row] for row in rows], dtype=np.int8)
+
+
+def to_text(grid) -> str:
+    """The map as text, one character a cell (``.`` ``#`` ``G`` ``S``); :func:`parse` reads it."""
+    grid = np.asarray(grid)
+    return "\n".join("".join(_CODE_TEXT[code] for code in row) for row in grid)
+
+
+# ----------------------------------------------------------------------------- distances
+
+def _spread(reached: jax.Array) -> jax.Array:
+    """Cells next to (4-neighbourhood) a reached cell, the grid's border closing it off."""
+    pad = jnp.pad(reached, 1)
+    return pad[:-2, 1:-1] | pad[2:, 1:-1] | pad[1:-1, :-2] | pad[1:-1, 2:]
+
+
+def _bfs(passable: jax.Array, sources: jax.Array, stop=None) -> jax.Array:
+    """BFS distances in moves from the nearest source over passable cells, −1 unreachable.
+
+    Expands one ring per iteration, so it takes (largest distance + 1) iterations. ``stop``,
+    a boolean mask, ends the search as soon as any of its cells is reached.
+    """
+    stop = jnp.zeros_like(passable) if stop is None else stop
+    reached = sources & passable
+    dist = jnp.where(reached, 0, -1).astype(jnp.int32)
+
+    def cond(carry):
+        _, reached, frontier, _ = carry
+        return frontier.any() & ~(reached & stop).any()
+
+    def body(carry):
+        dist, reached, frontier, d = carry
+        new = _spread(frontier) & passable & ~reached
+        return jnp.where(new, d + 1, dist), reached | new, new, d + 1
+
+    dist, *_ = jax.lax.while_loop(cond, body, (dist, reached, reached, jnp.int32(0)))
+    return dist
+
+
+def distance_field(grid: jax.Array, target) -> jax.Array:
+    """BFS distance in moves from every cell to ``target`` (row, column): ``int32[H, W]``,
+    −1 where unreachable (obstacles included; −1 everywhere if the target is an obstacle)."""
+    grid = jnp.asarray(grid)
+    chex.assert_rank(grid, 2)
+    target = jnp.asarray(target, dtype=jnp.int32)
+    rows, cols = jnp.indices(grid.shape)
+    source = (rows == target[0]) & (cols == target[1])
+    return _bfs(grid != OBSTACLE, source)
+
+
+def goal_position(grid: jax.Array) -> jax.Array:
+    """(row, column) of the goal cell, ``int32[2]`` (GetGoal, A.2.15)."""
+    grid = jnp.asarray(grid)
+    flat = jnp.argmax((grid == GOAL).ravel())
+    return jnp.stack(jnp.divmod(flat, grid.shape[1])).astype(jnp.int32)
+
+
+def optimal_distance(grid: jax.Array) -> jax.Array:
+    """Shortest path length in moves from the start cells to the goal (OptimalDist, A.2.3):
+    ``int32``, the nearest start cell's distance, −1 if there is no start cell or no path.
+
+    With one start cell this is the listing's answer. With several the listing can overstate
+    it (its passes lock a cell's distance when first reached, from whichever start reaches
+    it first in scan order); this gives the true shortest distance."""
+    grid = jnp.asarray(grid)
+    chex.assert_rank(grid, 2)
+    dist = _bfs(grid != OBSTACLE, grid == START, stop=grid == GOAL)
+    return jnp.max(jnp.where(grid == GOAL, dist, -1))
+
+
+# ----------------------------------------------------------------------------- generators
+
+class MapSample(NamedTuple):
+    """A generated map: ``grid`` (int8[H, W]); ``attempts``, maps drawn including rejected
+    ones (int32); ``found``, whether ``grid`` has a path from start to goal (bool)."""
+    grid: jax.Array
+    attempts: jax.Array
+    found: jax.Array
+
+
+def fill_target(height: int, width: int, density):
+    """A.2.2's ``NumFilled = H·W·density`` and ``MaxBlobSize = ceil(NumFilled / 16)``.
+
+    ``NumFilled`` is shrunk by a few ulps so that a value exact in the listing's float64
+    (say 480 × 0.1 = 48) is not pushed past an integer by float32 (to 48.0000007, which
+    would make the largest blob 4 rather than 3)."""
+    dtype = jnp.result_type(float)
+    n_fill = jnp.asarray(height * width, dtype) * jnp.asarray(density, dtype)
+    n_fill = n_fill * (1 - 8 * jnp.finfo(dtype).eps)
+    return n_fill, jnp.ceil(n_fill / 16)
+
+
+def _blob_obstacles(key, height: int, width: int, density) -> jax.Array:
+    """One fill of A.2.2's loop: square blobs until ``H·W·density`` cells are filled.
+
+    Each blob: a corner chosen uniformly, a size ``b`` uniform in 1..ceil(H·W·density/16),
+    and the (⌊√b⌋+1)² square from that corner (clipped at the far edges) filled; only cells
+    not yet filled count.
+    """
+    dtype = jnp.result_type(float)
+    n_fill, max_blob = fill_target(height, width, density)
+    rows, cols = np.indices((height, width))
+    max_blobs = 16 * height * width  # a fill needs far fewer; bounds a pathological draw
+
+    def cond(carry):
+        _, _, filled, blobs = carry
+        return (filled < n_fill) & (blobs < max_blobs)
+
+    def body(carry):
+        key, mask, filled, blobs = carry
+        key, k_row, k_col, k_size = jax.random.split(key, 4)
+        row = jnp.floor(jax.random.uniform(k_row, dtype=dtype) * height)
+        col = jnp.floor(jax.random.uniform(k_col, dtype=dtype) * width)
+        size = jnp.floor(jax.random.uniform(k_size, dtype=dtype) * max_blob + 1)
+        side = jnp.floor(jnp.sqrt(size))
+        square = ((rows >= row) & (rows <= row + side) & (cols >= col) & (cols <= col + side))
+        new = square & ~mask
+        return key, mask | square, filled + new.sum(dtype=jnp.int32), blobs + 1
+
+    init = (key, jnp.zeros((height, width), bool), jnp.int32(0), jnp.int32(0))
+    _, mask, _, _ = jax.lax.while_loop(cond, body, init)
+    return mask
+
+
+def _iid_obstacles(key, height: int, width: int, density) -> jax.Array:
+    """Each cell an obstacle independently with probability ``density``."""
+    return jax.random.uniform(key, (height, width)) < density
+
+
+_OBSTACLE_FILLS = {"blob": _blob_obstacles, "iid": _iid_obstacles}
+
+
+def _random_cell(key, height: int, width: int) -> jax.Array:
+    return jnp.stack([jax.random.randint(k, (), 0, n, dtype=jnp.int32)
+                      for k, n in zip(jax.random.split(key), (height, width))])
+
+
+def sample_map(key, height: int, width: int, density, start=None, goal=None, *,
+               generator: str = "blob", max_attempts: int = DEFAULT_MAX_ATTEMPTS,
+               active=True) -> MapSample:
+    """Draw maps until one has a path from start to goal (RandomMap, A.2.2), at most
+    ``max_attempts`` times. Pure and jittable; ``found`` tells whether it succeeded.
+
+    Obstacles first, then the start cell, then the goal, each overwriting what was there.
+    ``start``/``goal`` (row, column) fix those cells; left ``None``, each attempt draws them
+    uniformly, as the listing does (so a goal drawn on the start is rejected). With
+    ``active`` false (traced) no attempt is made and the zero map comes back: under ``vmap``
+    this lets only the lanes that need a new map pay for it.
+    """
+    if generator not in _OBSTACLE_FILLS:
+        raise ValueError(f"generator: {generator!r} is not one of {GENERATORS}")
+    fill = _OBSTACLE_FILLS[generator]
+    rows, cols = np.indices((height, width))
+
+    def attempt(key):
+        k_fill, k_start, k_goal = jax.random.split(key, 3)
+        s = _random_cell(k_start, height, width) if start is None else jnp.asarray(start)
+        g = _random_cell(k_goal, height, width) if goal is None else jnp.asarray(goal)
+        grid = jnp.where(fill(k_fill, height, width, density), OBSTACLE, EMPTY)
+        grid = jnp.where((rows == s[0]) & (cols == s[1]), START, grid)
+        grid = jnp.where((rows == g[0]) & (cols == g[1]), GOAL, grid).astype(jnp.int8)
+        return grid, optimal_distance(grid) >= 0
+
+    def cond(carry):
+        _, _, attempts, found = carry
+        return active & ~found & (attempts < max_attempts)
+
+    def body(carry):
+        key, _, attempts, _ = carry
+        key, k_attempt = jax.random.split(key)
+        grid, found = attempt(k_attempt)
+        return key, grid, attempts + 1, found
+
+    init = (key, jnp.zeros((height, width), jnp.int8), jnp.int32(0), jnp.asarray(False))
+    _, grid, attempts, found = jax.lax.while_loop(cond, body, init)
+    return MapSample(grid, attempts, found)
+
+
+def random_map(key, height: int, width: int, density, start=None, goal=None, *,
+               generator: str = "blob", max_attempts: int = DEFAULT_MAX_ATTEMPTS) -> jax.Array:
+    """A random map with a path from start to goal (RandomMap, A.2.2): ``int8[H, W]``.
+
+    See :func:`sample_map` for the arguments. Jittable and vmappable. Called with concrete
+    values it checks them and raises ``ValueError`` for a density outside [0, 1], a start or
+    goal outside the map, or a density at which no map with a path turned up within
+    ``max_attempts``; under ``jit`` those checks cannot run, so use :func:`sample_map`, whose
+    ``found`` says whether the map is valid.
+    """
+    if height < 2 or width < 2:
+        raise ValueError(f"size: a map must be at least 2x2, got {height}x{width}")
+    for name, cell in (("start", start), ("goal", goal)):
+        if cell is not None and not isinstance(cell, jax.core.Tracer):
+            r, c = np.asarray(cell)
+            if not (0 <= r < height and 0 <= c < width):
+                raise ValueError(f"{name}: ({r}, {c}) is outside the {height}x{width} map")
+    check_range("density", density, 0, 1)
+    sample = _sample_map_jit(key, height, width, density, start, goal,
+                             generator=generator, max_attempts=max_attempts)
+    if not isinstance(sample.found, jax.core.Tracer) and not np.all(sample.found):
+        raise ValueError(
+            f"density: {float(np.max(density)):g} leaves no path from start to goal: no "
+            f"{height}x{width} map with one was found in {max_attempts} attempts; lower it")
+    return sample.grid
+
+
+_sample_map_jit = jax.jit(sample_map, static_argnames=("height", "width", "generator",
+                                                       "max_attempts"))
+
+
+
+def check_playable(grid) -> None:
+    """Raise ``ValueError`` unless an episode on ``grid`` (a concrete map) can reach the goal:
+    every start cell must have a path to it, or, with no start cell, some empty cell must."""
+    grid = parse(grid)
+    dist = np.asarray(distance_field(grid, goal_position(grid)))
+    starts = np.argwhere(grid == START)
+    if len(starts):
+        cut_off = [tuple(cell) for cell in starts if dist[tuple(cell)] < 0]
+        if cut_off:
+            row, col = cut_off[0]
+            raise ValueError(f"map: no path from the start cell at row {row}, column {col} "
+                             f"to the goal ({len(cut_off)} of {len(starts)} start cells cut off)")
+    elif not ((grid == EMPTY) & (dist >= 0)).any():
+        raise ValueError("map: has no start cell and no empty cell with a path to the goal")
