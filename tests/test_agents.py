@@ -1,0 +1,209 @@
+"""Q(λ) and forgetting Q against the NumPy transcription of the listing (A.2.4–A.2.10, A.3).
+
+Exactness tests run in float64, as Matlab does: in float32 value ties break differently
+after a while (DESIGN §4)."""
+
+import chex
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+import reference
+import reference_agents
+from gridjax import agents, maps
+from gridjax.agents import traces
+from gridjax.env import EnvParams, GridWorld
+from gridjax.trial import run_trial, run_trials
+
+QL_REWARDS = (-5.0, -1.0, 1000.0)
+FQ_REWARDS = (5.0, 1.0, -1000.0)
+N_EPISODES = 30
+MAX_STEPS = 400
+
+trial = jax.jit(run_trial, static_argnums=4)
+
+
+def thesis_maps():
+    """Three 8x10 maps with one start cell: two from the reference generator, one by hand
+    (one shape, so that each agent compiles once)."""
+    rng = np.random.default_rng(11)
+    return [reference.random_map(8, 10, 0.2, rng.random).astype(np.int8),
+            reference.random_map(8, 10, 0.3, rng.random).astype(np.int8),
+            maps.parse("""
+                S . . . # . . . . .
+                . # # . # . . # # .
+                . # . . . . # . . .
+                . # . # # . . . # .
+                . . . # G . # . # .
+                # # . # # . # . . .
+                . . . . . . # # # .
+                . # # # . . . . . .
+            """)]
+
+
+def env_params(rewards, max_steps=MAX_STEPS):
+    return EnvParams(obstacle_penalty=rewards[0], step_penalty=rewards[1],
+                     goal_reward=rewards[2], max_steps=max_steps)
+
+
+CASES = [("qlambda", "QL", QL_REWARDS, dict(alpha=0.7, lam=0.5, gamma=0.9)),
+         ("qlambda", "QL", QL_REWARDS, dict(alpha=0.3, lam=0.7, gamma=0.9)),
+         ("forgetting", "FQ", FQ_REWARDS, dict(alpha=0.7, lam=0.5, gamma=0.9, mu=0.95)),
+         ("forgetting", "FQ", FQ_REWARDS, dict(alpha=0.5, lam=0.7, gamma=0.9, mu=0.9))]
+
+
+@pytest.mark.parametrize("trace", ["dense", "exact"])
+@pytest.mark.parametrize("name, kind, rewards, params", CASES)
+def test_greedy_thesis_agent_matches_the_listing_episode_for_episode(name, kind, rewards,
+                                                                     params, trace):
+    with jax.enable_x64(True):
+        for grid in thesis_maps():
+            agent = agents.make(name, epsilon=0.0, trace=trace, **params)
+            listing = reference_agents.run_trial(
+                kind, grid, rewards, tuple(params[k] for k in ("alpha", "lam", "gamma"))
+                + (0.0,) + ((params["mu"],) if kind == "FQ" else ()), N_EPISODES, MAX_STEPS,
+                np.random.default_rng(0).random)
+            ours = trial(jax.random.key(0), grid, agent, env_params(rewards), N_EPISODES)
+            np.testing.assert_array_equal(ours.steps, listing["steps"])
+            assert int(ours.optimal) == listing["optimal_dist"]
+            values = agent.learner(*grid.shape).values(ours.agent)
+            np.testing.assert_allclose(values, listing["agent"]["V"], rtol=1e-12, atol=1e-12)
+    assert (listing["steps"] == MAX_STEPS + 1).any() or listing["steps"][0] > 2 * int(
+        ours.optimal)  # the comparison covers learning, not only converged episodes
+
+
+def test_greedy_agent_takes_the_listings_actions_step_for_step():
+    grid = thesis_maps()[2]
+    with jax.enable_x64(True):
+        agent = agents.make("qlambda", epsilon=0.0, trace="exact")
+        listing = reference_agents.run_trial("QL", grid, QL_REWARDS, (0.7, 0.5, 0.9, 0.0), 3,
+                                             MAX_STEPS, np.random.default_rng(0).random)
+        env, learner = GridWorld(*grid.shape), agent.learner(*grid.shape)
+        params = env_params(QL_REWARDS, MAX_STEPS + 1)
+        step_env, step_agent = jax.jit(env.step_env), jax.jit(learner.step)
+        start = jax.jit(learner.start_episode)
+        key = jax.random.key(0)
+        position, env_state = env.reset(key, params, grid)
+        state = learner.init()
+        for actions in listing["actions"]:
+            env_state = env_state.replace(position=jnp.array((0, 0)), time=0)
+            state = start(key, state, agent.params, env_state.position)
+            taken = []
+            while True:
+                taken.append(int(state.action))
+                position, env_state, reward, goal, capped = step_env(env_state, state.action,
+                                                                     params)
+                state = step_agent(key, state, agent.params, position, reward)
+                if goal or capped:
+                    break
+            assert taken == actions
+
+
+def test_described_variant_clears_traces_and_counts_max_steps():
+    grid = thesis_maps()[0]
+    thesis = trial(jax.random.key(0), grid, agents.make("qlambda", epsilon=0.0),
+                   env_params(QL_REWARDS, 5), 3)
+    described = trial(jax.random.key(0), grid,
+                      agents.make("qlambda", "described", epsilon=0.0),
+                      env_params(QL_REWARDS, 5), 3)
+    np.testing.assert_array_equal(thesis.steps, [6, 6, 6])
+    np.testing.assert_array_equal(described.steps, [5, 5, 5])
+    assert float(jnp.abs(thesis.agent.trace.weight).sum()) > 0
+
+
+def test_goal_block_termination_matches_the_listings_hierarchical_ending():
+    """QL run with A.3.3's test (the episode ends in the goal's R x R block)."""
+    grid = thesis_maps()[2]
+    with jax.enable_x64(True):
+        agent = agents.make("qlambda", epsilon=0.0, trace="dense", termination="goal_block",
+                            reduction=3)
+        ours = trial(jax.random.key(0), grid, agent, env_params(QL_REWARDS), N_EPISODES)
+        listing = reference_agents.run_trial("QL", grid, QL_REWARDS, (0.7, 0.5, 0.9, 0.0),
+                                             N_EPISODES, MAX_STEPS,
+                                             np.random.default_rng(0).random,
+                                             end_at_goal_block=3)
+    np.testing.assert_array_equal(ours.steps, listing["steps"])
+    assert listing["steps"][-1] < int(ours.optimal)
+
+
+def test_exploring_agent_agrees_with_the_listing_in_distribution():
+    grid = thesis_maps()[0]
+    rng = np.random.default_rng(5)
+    listing = np.array([reference_agents.run_trial("QL", grid, QL_REWARDS,
+                                                   (0.7, 0.5, 0.9, 0.2), 15, MAX_STEPS,
+                                                   rng.random)["steps"] for _ in range(60)])
+    keys = jax.random.split(jax.random.key(6), 400)
+    ours = np.asarray(run_trials(keys, grid, agents.make("qlambda", epsilon=0.2),
+                                 env_params(QL_REWARDS), 15).steps)
+    for episodes in (slice(0, 1), slice(1, 5), slice(5, 15)):
+        a, b = ours[:, episodes].mean(axis=1), listing[:, episodes].mean(axis=1)
+        se = np.sqrt(a.var() / len(a) + b.var() / len(b))
+        assert abs(a.mean() - b.mean()) <= 4 * se, (episodes, a.mean(), b.mean())
+
+
+def test_sparse_and_dense_traces_agree():
+    rng = np.random.default_rng(3)
+    size, decay = 40, 0.45
+    with jax.enable_x64(True):
+        for exact in (True, False):
+            capacity = traces.trace_capacity(decay, exact=exact)
+            sparse, dense = traces.empty_sparse(capacity, size), traces.empty_dense(size)
+            table_s = table_d = jnp.zeros(size)
+            for _ in range(300):
+                entry, keep, scale = rng.integers(6) * 7, rng.random() < 0.9, rng.normal()
+                sparse, dense = traces.visit(sparse, entry), traces.visit(dense, entry)
+                table_s = traces.add_to(table_s, sparse, scale)
+                table_d = traces.add_to(table_d, dense, scale)
+                sparse = traces.decay_or_clear(sparse, keep, decay)
+                dense = traces.decay_or_clear(dense, keep, decay)
+            if exact:
+                np.testing.assert_array_equal(table_s, table_d)
+                np.testing.assert_array_equal(traces.to_dense(sparse, size), dense.weight)
+            else:
+                np.testing.assert_allclose(table_s, table_d, rtol=1e-13, atol=1e-13)
+    assert traces.trace_capacity(0.45, np.float32) == 22
+    assert traces.trace_capacity(0.45, np.float32, exact=True) > 100
+
+
+def test_run_trials_vmaps_and_compiles_once_for_every_parameter_value():
+    grid = thesis_maps()[0]
+    keys = jax.random.split(jax.random.key(7), 1000)
+
+    @jax.jit
+    @chex.assert_max_traces(n=1)
+    def batch(keys, agent, params):
+        return run_trials(keys, grid, agent, params, 4).steps
+
+    for alpha, epsilon in ((0.7, 0.05), (0.2, 0.3)):
+        steps = batch(keys, agents.make("qlambda", alpha=alpha, epsilon=epsilon),
+                      env_params(QL_REWARDS))
+        assert steps.shape == (1000, 4) and (steps >= 1).all()
+    maps_ = jax.vmap(lambda k: maps.random_map(k, 8, 8, 0.2))(keys[:8])
+    per_map = run_trials(keys[:8], maps_, agents.make("forgetting"), env_params(FQ_REWARDS), 3)
+    assert per_map.steps.shape == (8, 3) and (per_map.optimal >= 1).all()
+
+
+@pytest.mark.parametrize("kwargs, message", [
+    (dict(alpha=1.4), r"alpha: 1.4 is outside \[0, 1\]"),
+    (dict(gamma=1.0), r"gamma: 1.0 is outside \[0, 1\)"),
+    (dict(gamma=-0.1), r"gamma: -0.1 is outside \[0, 1\)"),
+    (dict(epsilon=1.5), r"epsilon: 1.5 is outside \[0, 1\]"),
+    (dict(lam=-0.5), r"lam: -0.5 is outside \[0, 1\]"),
+    (dict(termination="goal_room"), r"termination: 'goal_room' is not one of"),
+    (dict(beta=0.3), r"qlambda: unknown parameter or option 'beta'"),
+])
+def test_bad_parameters_are_named(kwargs, message):
+    with pytest.raises(ValueError, match=message):
+        agents.make("qlambda", **kwargs)
+
+
+@pytest.mark.parametrize("name, kwargs, message", [
+    ("forgetting", dict(mu=0.0), r"mu: 0.0 is outside \(0, 1\]"),
+    ("forgetting", dict(mu=1.2), r"mu: 1.2 is outside \(0, 1\]"),
+    ("sarsa", {}, r"agent: 'sarsa' is not one of"),
+    ("qlambda", dict(variant="printed"), r"variant: 'printed' is not one of"),
+])
+def test_bad_agents_are_named(name, kwargs, message):
+    with pytest.raises(ValueError, match=message):
+        agents.make(name, **kwargs)
