@@ -142,7 +142,8 @@ class GridWorld:
             dynamic_map = self._sample(k_map, params, start, goal, dynamic)
             grid = jnp.where(dynamic, dynamic_map.grid, static_map.grid)
             failures = jnp.where(dynamic, ~dynamic_map.found, ~static_map.found)
-            self._raise_if_failed(failures, params)
+            maps.check_found(~failures, params.density, self.height, self.width,
+                             self.max_attempts)
         else:
             if isinstance(grid, str) or concrete(grid) is not None:
                 grid = maps.parse(grid)
@@ -158,13 +159,6 @@ class GridWorld:
                          episode=jnp.int32(0), map_failures=failures.astype(jnp.int32))
         state = self.start_episode(k_episode, state, params)
         return state.position, state
-
-    def _raise_if_failed(self, failures, params: EnvParams) -> None:
-        if concrete(failures) is not None and np.any(failures):
-            raise ValueError(
-                f"density: {float(np.max(params.density)):g} leaves no path from start to "
-                f"goal: no {self.height}x{self.width} map with one was found in "
-                f"{self.max_attempts} attempts; lower it")
 
     def start_episode(self, key, state: EnvState, params: EnvParams, active=True) -> EnvState:
         """StartTrial (A.2.5): count the episode, redraw a dynamic map when its period has

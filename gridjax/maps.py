@@ -283,11 +283,17 @@ def random_map(key, height: int, width: int, density, start=None, goal=None, *,
     check_range("density", density, 0, 1)
     sample = _sample_map_jit(key, height, width, density, start, goal,
                              generator=generator, max_attempts=max_attempts)
-    if not isinstance(sample.found, jax.core.Tracer) and not np.all(sample.found):
+    check_found(sample.found, density, height, width, max_attempts)
+    return sample.grid
+
+
+def check_found(found, density, height: int, width: int, max_attempts: int) -> None:
+    """Raise ``ValueError`` when a concrete ``found`` (of :class:`MapSample`) is false
+    anywhere: the density leaves no path. Passes over traced values."""
+    if not isinstance(found, jax.core.Tracer) and not np.all(found):
         raise ValueError(
             f"density: {float(np.max(density)):g} leaves no path from start to goal: no "
             f"{height}x{width} map with one was found in {max_attempts} attempts; lower it")
-    return sample.grid
 
 
 _sample_map_jit = jax.jit(sample_map, static_argnames=("height", "width", "generator",

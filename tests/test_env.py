@@ -199,3 +199,9 @@ def test_rewards_follow_jax_float_precision():
         _, state = ENV.reset(jax.random.key(0), PARAMS, MAP)
         reward = ENV.step_env(state, 1, PARAMS)[2]
         assert reward.dtype == jnp.float64
+
+
+def test_a_density_that_leaves_no_path_is_refused_at_reset():
+    env = GridWorld(8, 8, max_attempts=3)
+    with pytest.raises(ValueError, match=r"density: 1 leaves no path .* in 3 attempts"):
+        env.reset(jax.random.key(0), PARAMS.replace(density=1.0))
