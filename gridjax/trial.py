@@ -36,9 +36,9 @@ def run_trial(key, grid, agent: Agent, env_params: EnvParams, n_episodes: int) -
     k_reset, k_first, k_loop = jax.random.split(key, 3)
     cap = env_params.max_steps + (1 if agent.cap_counts_extra_step else 0)
     env_params = env_params.replace(max_steps=cap)
-    position, env_state = env.reset(k_reset, env_params, grid)
+    _, env_state = env.reset(k_reset, env_params, grid)
     optimal = maps.optimal_distance(env_state.grid)
-    state = learner.start_episode(k_first, learner.init(), agent.params, position)
+    state = learner.start_episode(k_first, learner.init(env_state), agent.params, env_state)
 
     def ended(env_state):
         if agent.termination == "goal_cell":
@@ -49,20 +49,23 @@ def run_trial(key, grid, agent: Agent, env_params: EnvParams, n_episodes: int) -
     def body(carry):
         t, episode, steps, env_state, state = carry
         k_step, k_env, k_agent = jax.random.split(jax.random.fold_in(k_loop, t), 3)
-        position, env_state, reward, _, truncated = env.step_env(
+        _, env_state, reward, _, truncated = env.step_env(
             env_state, learner.action(state), env_params)
-        state = learner.step(k_step, state, agent.params, position, reward)
+        state = learner.step(k_step, state, agent.params, env_state, reward, env_params)
         done = ended(env_state) | truncated
         steps = steps.at[episode].set(jnp.where(done, env_state.time, steps[episode]))
 
         def next_episode(operand):
             env_state, state = operand
+            state = learner.end_episode(state, agent.params)
             env_state = env.start_episode(k_env, env_state, env_params)
-            return env_state, learner.start_episode(k_agent, state, agent.params,
-                                                    env_state.position)
+            return env_state, learner.start_episode(k_agent, state, agent.params, env_state)
 
-        env_state, state = jax.lax.cond(done & (episode + 1 < n_episodes), next_episode,
-                                        lambda operand: operand, (env_state, state))
+        last = episode + 1 == n_episodes
+        env_state, state = jax.lax.cond(
+            done & ~last, next_episode, lambda operand: operand, (env_state, state))
+        state = jax.lax.cond(done & last, lambda s: learner.end_episode(s, agent.params),
+                             lambda s: s, state)
         return t + 1, episode + done, steps, env_state, state
 
     init = (jnp.int32(0), jnp.int32(0), jnp.zeros(n_episodes, jnp.int32), env_state, state)

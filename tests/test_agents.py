@@ -84,17 +84,16 @@ def test_greedy_agent_takes_the_listings_actions_step_for_step():
         step_env, step_agent = jax.jit(env.step_env), jax.jit(learner.step)
         start = jax.jit(learner.start_episode)
         key = jax.random.key(0)
-        position, env_state = env.reset(key, params, grid)
-        state = learner.init()
+        _, env_state = env.reset(key, params, grid)
+        state = learner.init(env_state)
         for actions in listing["actions"]:
             env_state = env_state.replace(position=jnp.array((0, 0)), time=0)
-            state = start(key, state, agent.params, env_state.position)
+            state = start(key, state, agent.params, env_state)
             taken = []
             while True:
                 taken.append(int(state.action))
-                position, env_state, reward, goal, capped = step_env(env_state, state.action,
-                                                                     params)
-                state = step_agent(key, state, agent.params, position, reward)
+                _, env_state, reward, goal, capped = step_env(env_state, state.action, params)
+                state = step_agent(key, state, agent.params, env_state, reward, params)
                 if goal or capped:
                     break
             assert taken == actions
@@ -191,7 +190,7 @@ def test_run_trials_vmaps_and_compiles_once_for_every_parameter_value():
     (dict(epsilon=1.5), r"epsilon: 1.5 is outside \[0, 1\]"),
     (dict(lam=-0.5), r"lam: -0.5 is outside \[0, 1\]"),
     (dict(termination="goal_room"), r"termination: 'goal_room' is not one of"),
-    (dict(beta=0.3), r"qlambda: unknown parameter or option 'beta'"),
+    (dict(beta=0.3), r"qlambda: unknown parameter 'beta'"),
 ])
 def test_bad_parameters_are_named(kwargs, message):
     with pytest.raises(ValueError, match=message):

@@ -1,19 +1,20 @@
 """The thesis's agents, built by name: ``make(name, variant="thesis", **params_and_options)``.
 
-- ``"qlambda"``: Watkins Q(λ) (A.2.10 'QL').
+- ``"qlambda"``: Watkins Q(λ) over cells (A.2.10 'QL').
 - ``"forgetting"``: forgetting Q-learning (A.2.10 'FQ'): minimising, with μ.
+- ``"penalty_value"``: §4.1's state-value agent (Eqs. 4.1–4.3).
+- ``"feature"``: Q(λ) over the F×F patch around the agent (A.2.10 'FB').
+- ``"hierarchical"``: high-level Q(λ) on the grid reduced by R, low-level feature learner on
+  the patch in front in the desired direction (A.2.10 'HQ'); ``high=dict(...)`` and
+  ``low=dict(...)`` hold each level's α, λ, γ, ε.
 
-``variant="thesis"`` reproduces the listing, quirks included; ``variant="described"`` does
-what Chapter IV describes. Each quirk is a named option that can be set one at a time:
-
-- ``keep_traces_between_episodes``: the listing never clears the trace (thesis: True).
-- ``cap_counts_extra_step``: a capped episode counts max_steps + 1 steps, as the A.3 scripts
-  count it (thesis: True).
-- ``termination``: ``"goal_cell"`` or ``"goal_block"`` (the episode ends on entering the
-  goal's block of ``reduction`` × ``reduction`` cells, as the thesis's hierarchical runs do).
-- ``trace``: ``"sparse"`` (at most a few dozen entries, exact to the dtype's resolution),
-  ``"exact"`` (sparse, sized so that the table evolves bit for bit as with a dense trace) or
-  ``"dense"``.
+``variant="thesis"`` reproduces Appendix A's listing, quirks included; ``"described"`` does
+what Chapters IV and VI describe. Each quirk is a named boolean option (see ``QUIRKS``), so a
+user can switch one at a time; ``termination`` (``"goal_cell"``, or ``"goal_block"``: the
+episode ends on entering the goal's block of ``reduction`` × ``reduction`` cells, as the
+thesis's hierarchical runs do) is an option of every agent. ``trace`` chooses the trace
+layout of the table agents: ``"sparse"`` (exact to the dtype's resolution), ``"exact"``
+(sparse, sized to evolve bit for bit as a dense trace) or ``"dense"``.
 """
 
 from __future__ import annotations
@@ -22,87 +23,187 @@ import dataclasses
 
 import jax
 
+from gridjax import features
 from gridjax.agents import traces
-from gridjax.agents.qlambda import QParams, QState, TabularQ
+from gridjax.agents.feature import FeatureAgent
+from gridjax.agents.hierarchical import HierarchicalAgent, HQParams
+from gridjax.agents.penalty_value import INIT_VALUES, PenaltyValueAgent, PVParams
+from gridjax.agents.qlambda import CellAgent
+from gridjax.agents.tabular import QParams, TabularQ
 from gridjax.validation import concrete
 
-AGENTS = ("qlambda", "forgetting")
+AGENTS = ("qlambda", "forgetting", "penalty_value", "feature", "hierarchical")
 VARIANTS = ("thesis", "described")
 TERMINATIONS = ("goal_cell", "goal_block")
 TRACES = ("sparse", "exact", "dense")
-_PARAMS = {"qlambda": ("alpha", "lam", "gamma", "epsilon"),
-           "forgetting": ("alpha", "lam", "gamma", "epsilon", "mu")}
-_DEFAULTS = {"qlambda": dict(alpha=0.7, lam=0.5, gamma=0.9, epsilon=0.05),
-             "forgetting": dict(alpha=0.7, lam=0.5, gamma=0.9, epsilon=0.05, mu=0.95)}
-_QUIRKS = {"thesis": dict(keep_traces_between_episodes=True, cap_counts_extra_step=True),
-           "described": dict(keep_traces_between_episodes=False, cap_counts_extra_step=False)}
+
+QUIRKS = {
+    "keep_traces_between_episodes": "traces are never cleared, not even between episodes",
+    "cap_counts_extra_step": "a capped episode counts max_steps + 1 steps (A.3's count)",
+    "first_action_north": "StartTrial's first FB/HQ action is always 0, executed unturned",
+    "exploration_picks_first_action": "HGreedy's random branch always picks action 0",
+    "no_wrap_around": "HQ executes low + direction unwrapped: 4-6 are no move",
+    "low_reward_as_coded": "HQ's low reward is 5*r + (direction == low action) + bonus",
+    "bonus_after_high_update": "HQ's better-block bonus is computed too late: always 0",
+}
+_AGENT_QUIRKS = {
+    "qlambda": ("keep_traces_between_episodes", "cap_counts_extra_step"),
+    "forgetting": ("keep_traces_between_episodes", "cap_counts_extra_step"),
+    "penalty_value": ("cap_counts_extra_step",),
+    "feature": ("keep_traces_between_episodes", "cap_counts_extra_step",
+                "first_action_north", "exploration_picks_first_action"),
+    "hierarchical": tuple(QUIRKS),
+}
+_Q_DEFAULTS = dict(alpha=0.7, lam=0.5, gamma=0.9, epsilon=0.05)
+_PARAM_DEFAULTS = {"qlambda": _Q_DEFAULTS, "forgetting": dict(_Q_DEFAULTS, mu=0.95),
+                   "penalty_value": dict(alpha=0.1, gamma=0.9, mu=1.0),
+                   "feature": _Q_DEFAULTS, "hierarchical": {}}
 
 
 @dataclasses.dataclass(frozen=True)
 class Agent:
-    """An agent: its kind and options (static) and its parameters (a traced pytree)."""
+    """An agent: its kind and options (static, hashable) and its parameters (a pytree of
+    numbers, traced under ``jit``). ``options`` is a tuple of (name, value) pairs."""
     name: str
     variant: str
-    params: QParams
-    keep_traces_between_episodes: bool
-    cap_counts_extra_step: bool
-    termination: str
-    reduction: int
-    trace: str
-    capacity: int
+    params: object
+    options: tuple
+    capacities: tuple
 
-    def learner(self, height: int, width: int) -> TabularQ:
-        """The agent's pure functions for a ``height`` × ``width`` map."""
-        return TabularQ(height, width, minimise=self.name == "forgetting",
-                        forgetting=self.name == "forgetting",
-                        keep_traces_between_episodes=self.keep_traces_between_episodes,
-                        trace="dense" if self.trace == "dense" else "sparse",
-                        capacity=self.capacity)
+    def option(self, name: str):
+        return dict(self.options)[name]
+
+    @property
+    def cap_counts_extra_step(self) -> bool:
+        return self.option("cap_counts_extra_step")
+
+    @property
+    def termination(self) -> str:
+        return self.option("termination")
+
+    @property
+    def reduction(self) -> int:
+        return self.option("reduction")
+
+    def learner(self, height: int, width: int):
+        """The agent's pure functions for a ``height`` × ``width`` map: ``init``,
+        ``start_episode``, ``step``, ``end_episode``, ``action`` and ``values``."""
+        o = dict(self.options)
+        if self.name == "penalty_value":
+            return PenaltyValueAgent(height, width, init_values=o["init_values"])
+
+        def table(n_states, capacity, **kwargs):
+            return TabularQ(n_states, keep_traces_between_episodes=o[
+                "keep_traces_between_episodes"], trace="dense" if o["trace"] == "dense"
+                else "sparse", capacity=capacity, **kwargs)
+
+        if self.name in ("qlambda", "forgetting"):
+            fq = self.name == "forgetting"
+            return CellAgent(height, width, table(height * width, self.capacities[0],
+                                                  minimise=fq, forgetting=fq))
+        feature_states = 2 ** (o["feature_size"] ** 2)
+        low = table(feature_states, self.capacities[-1],
+                    exploration_picks_first_action=o["exploration_picks_first_action"])
+        if self.name == "feature":
+            return FeatureAgent(o["feature_size"], low, o["first_action_north"])
+        reduced = features.reduced_size(height, width, o["reduction"])
+        return HierarchicalAgent(
+            height, width, o["reduction"], o["feature_size"],
+            high=table(reduced[0] * reduced[1], self.capacities[0]), low=low,
+            **{name: o[name] for name in ("no_wrap_around", "first_action_north",
+                                          "low_reward_as_coded", "bonus_after_high_update")})
 
 
-jax.tree_util.register_dataclass(
-    Agent, data_fields=["params"],
-    meta_fields=[f.name for f in dataclasses.fields(Agent) if f.name != "params"])
+jax.tree_util.register_dataclass(Agent, data_fields=["params"],
+                                 meta_fields=["name", "variant", "options", "capacities"])
+
+
+def _take(name: str, given: dict, defaults: dict, cls):
+    unknown = set(given) - set(defaults)
+    if unknown:
+        raise ValueError(f"{name}: unknown parameter {sorted(unknown)[0]!r}; parameters are "
+                         f"{tuple(defaults)}")
+    return cls(**dict(defaults, **given))
+
+
+def _capacity(params: QParams, trace: str) -> int:
+    if trace == "dense":
+        return 1
+    gamma, lam = concrete(params.gamma), concrete(params.lam)
+    if gamma is None or lam is None:
+        raise ValueError("trace: a sparse trace is sized from concrete gamma and lam; pass "
+                         "numbers or arrays, or use trace='dense'")
+    return traces.trace_capacity((gamma * lam).max(), exact=trace == "exact")
 
 
 def make(name: str, variant: str = "thesis", **kwargs) -> Agent:
-    """Build an agent; parameters not given take the thesis's values (A.3: α 0.7, λ 0.5,
-    γ 0.9, ε 0.05, μ 0.95). Unknown names, options or out-of-range values raise ValueError.
-
-    Swept parameters may be arrays (one value per point); the sparse trace is then sized for
-    the largest γλ among them.
-    """
+    """Build an agent. Parameters not given take the thesis's values (A.3: α 0.7, λ 0.5,
+    γ 0.9, ε 0.05; μ 0.95; HQ's R 5 and F 3). Unknown names, options or out-of-range values
+    raise ValueError naming them. Swept parameters may be arrays (one value per point); a
+    sparse trace is then sized for the largest γλ among them."""
     if name not in AGENTS:
         raise ValueError(f"agent: {name!r} is not one of {AGENTS}")
     if variant not in VARIANTS:
         raise ValueError(f"variant: {variant!r} is not one of {VARIANTS}")
-    options = dict(_QUIRKS[variant], termination="goal_cell", reduction=5, trace="sparse")
-    params = dict(_DEFAULTS[name])
-    for key, value in kwargs.items():
-        if key in params:
-            params[key] = value
-        elif key in options:
-            options[key] = value
-        else:
-            raise ValueError(f"{name}: unknown parameter or option {key!r}; parameters are "
-                             f"{_PARAMS[name]}, options {tuple(options)}")
+    thesis = variant == "thesis"
+    options = {quirk: thesis for quirk in _AGENT_QUIRKS[name]}
+    options["termination"] = "goal_block" if thesis and name == "hierarchical" else "goal_cell"
+    options["reduction"] = 5
+    if name != "penalty_value":
+        options["trace"] = "sparse"
+    if name in ("feature", "hierarchical"):
+        options["feature_size"] = 3
+    if name == "penalty_value":
+        options["init_values"] = "manhattan"
+    given = {key: kwargs.pop(key) for key in list(kwargs) if key in options}
+    for key, value in given.items():
+        if key in QUIRKS and not isinstance(value, bool):
+            raise ValueError(f"{key}: {value!r} is not a bool")
+    options.update(given)
+    _check_options(options)
+
+    if name == "hierarchical":
+        levels = {level: kwargs.pop(level, {}) for level in ("high", "low")}
+        if kwargs:
+            raise ValueError(f"hierarchical: unknown parameter or option "
+                             f"{sorted(kwargs)[0]!r}; give each level's alpha, lam, gamma, "
+                             f"epsilon as high=dict(...) and low=dict(...), options "
+                             f"{tuple(options)}")
+        params = HQParams(**{level: _take(f"hierarchical.{level}", given, _Q_DEFAULTS, QParams)
+                             for level, given in levels.items()})
+        capacities = (_capacity(params.high, options["trace"]),
+                      _capacity(params.low, options["trace"]))
+    else:
+        cls = PVParams if name == "penalty_value" else QParams
+        try:
+            params = _take(name, kwargs, _PARAM_DEFAULTS[name], cls)
+        except ValueError as error:
+            if "unknown parameter" in str(error):
+                raise ValueError(f"{error}; options are {tuple(options)}") from None
+            raise
+        capacities = () if name == "penalty_value" else (_capacity(params, options["trace"]),)
+    return Agent(name=name, variant=variant, params=params,
+                 options=tuple(sorted(options.items())), capacities=capacities)
+
+
+def _check_options(options: dict) -> None:
     if options["termination"] not in TERMINATIONS:
         raise ValueError(f"termination: {options['termination']!r} is not one of "
                          f"{TERMINATIONS}")
-    if options["trace"] not in TRACES:
+    if "trace" in options and options["trace"] not in TRACES:
         raise ValueError(f"trace: {options['trace']!r} is not one of {TRACES}")
-    if not isinstance(options["reduction"], int) or options["reduction"] < 1:
-        raise ValueError(f"reduction: {options['reduction']!r} is not an integer >= 1")
-    q_params = QParams(**params)
-    capacity = 1
-    if options["trace"] != "dense":
-        gamma, lam = concrete(q_params.gamma), concrete(q_params.lam)
-        if gamma is None or lam is None:
-            raise ValueError("trace: a sparse trace is sized from concrete gamma and lam; "
-                             "pass numbers or arrays, or use trace='dense'")
-        capacity = traces.trace_capacity((gamma * lam).max(),
-                                         exact=options["trace"] == "exact")
-    return Agent(name=name, variant=variant, params=q_params, capacity=capacity, **options)
+    if "init_values" in options and options["init_values"] not in INIT_VALUES:
+        raise ValueError(f"init_values: {options['init_values']!r} is not one of "
+                         f"{INIT_VALUES}")
+    reduction = options["reduction"]
+    if isinstance(reduction, bool) or not isinstance(reduction, int) or reduction < 1:
+        raise ValueError(f"reduction: {reduction!r} is not an integer >= 1 (R)")
+    size = options.get("feature_size", 1)
+    if isinstance(size, bool) or not isinstance(size, int) or size < 1 or size % 2 == 0:
+        raise ValueError(f"feature_size: {size!r} is not an odd integer >= 1 (F)")
+    if size > 5:
+        raise ValueError(f"feature_size: {size} gives 2**{size * size} features, too many "
+                         f"for a table; use 1, 3 or 5")
 
 
-__all__ = ["AGENTS", "Agent", "QParams", "QState", "TabularQ", "make"]
+__all__ = ["AGENTS", "Agent", "HQParams", "PVParams", "QParams", "QUIRKS", "TabularQ", "make"]

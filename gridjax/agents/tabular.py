@@ -1,0 +1,136 @@
+"""Tabular Watkins Q(λ) over integer states (thesis §2, A.2.7, A.2.10), the learner inside
+every agent of the thesis but the penalty-value one: Q(λ) over cells, FQ, FB over features
+and both levels of HQ.
+
+Per step from (s, a) to s′ with reward r (A.2.10):
+  a′ = ε-greedy(Q[s′]);  a* = argbest Q[s′], replaced by a′ when Q[s′, a′] equals it;
+  δ = r + γ·Q[s′, a*] − Q[s, a];  e[s, a] += 1;  Q += (α·δ)·e;
+  e ← (γλ)·e if a′ = a* else e ← 0.
+Forgetting (FQ, A.2.5, A.2.10) also sets f[s, a] = 1, and at each episode start, after the
+first action is chosen, Q ← Q∘f and f ← μ, so the values of pairs not visited decay to 0.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+
+import chex
+import jax
+import jax.numpy as jnp
+
+from gridjax.agents import traces
+from gridjax.env import NUM_ACTIONS
+from gridjax.validation import check_range
+
+
+@chex.dataclass(frozen=True)
+class QParams:
+    """α learning rate, λ trace decay, γ discount, ε exploration, μ forgetting (FQ only).
+    Concrete values are checked: α, λ, ε in [0, 1], γ in [0, 1), μ in (0, 1]."""
+    alpha: float = 0.7
+    lam: float = 0.5
+    gamma: float = 0.9
+    epsilon: float = 0.05
+    mu: float = 1.0
+
+    def __post_init__(self):
+        for name in ("alpha", "lam", "epsilon"):
+            check_range(name, getattr(self, name), 0, 1)
+        check_range("gamma", self.gamma, 0, 1, high_open=True)
+        check_range("mu", self.mu, 0, 1, low_open=True)
+
+
+@chex.dataclass(frozen=True)
+class Table:
+    """A learner's state. q: float[states·4], Q[state, action] flat; trace: a
+    :mod:`traces` trace over it; forget: float[states·4], FQ's f (empty without
+    forgetting); state: int32, the current state; action: int32, the chosen action."""
+    q: jax.Array
+    trace: object
+    forget: jax.Array
+    state: jax.Array
+    action: jax.Array
+
+
+@dataclasses.dataclass(frozen=True)
+class TabularQ:
+    """The static part of a tabular Q(λ) learner over ``n_states`` states.
+
+    minimise: FGreedy/argmin (FQ) instead of EGreedy/argmax.
+    forgetting: FQ's forgetting trace.
+    keep_traces_between_episodes: the listing never clears e (quirk 1).
+    exploration_picks_first_action: HGreedy's random branch, which draws from
+        ``size(V, 3)`` = 1 action of a 2-D table, so it always picks action 0 (quirk 3).
+    trace: "sparse" or "dense"; capacity: slots of a sparse trace.
+    """
+    n_states: int
+    minimise: bool = False
+    forgetting: bool = False
+    keep_traces_between_episodes: bool = True
+    exploration_picks_first_action: bool = False
+    trace: str = "sparse"
+    capacity: int = 32
+
+    @property
+    def size(self) -> int:
+        return self.n_states * NUM_ACTIONS
+
+    def init(self) -> Table:
+        dtype = jnp.result_type(float)
+        trace = (traces.empty_dense(self.size) if self.trace == "dense"
+                 else traces.empty_sparse(self.capacity, self.size))
+        return Table(q=jnp.zeros(self.size, dtype), trace=trace,
+                     forget=jnp.ones(self.size if self.forgetting else 0, dtype),
+                     state=jnp.int32(0), action=jnp.int32(0))
+
+    def row(self, table: Table, state) -> jax.Array:
+        """Q[state, :]."""
+        return jax.lax.dynamic_slice(table.q, (state * NUM_ACTIONS,), (NUM_ACTIONS,))
+
+    def _best(self, values):
+        return jnp.argmin(values) if self.minimise else jnp.argmax(values)
+
+    def choose(self, key, values: jax.Array, epsilon) -> jax.Array:
+        """EGreedy / FGreedy / HGreedy (A.2.7): with probability ε a random action (uniform
+        over four, or action 0 with ``exploration_picks_first_action``), else the best,
+        ties to the lowest index."""
+        k_explore, k_action = jax.random.split(key)
+        explore = jax.random.uniform(k_explore) < epsilon
+        random_action = (jnp.int32(0) if self.exploration_picks_first_action
+                         else jax.random.randint(k_action, (), 0, NUM_ACTIONS))
+        return jnp.where(explore, random_action, self._best(values)).astype(jnp.int32)
+
+    def begin(self, key, table: Table, params: QParams, state, action=None) -> Table:
+        """An episode's start (A.2.5): the first action, ε-greedy in ``state`` unless given;
+        then FQ forgets, and without ``keep_traces_between_episodes`` the trace is cleared."""
+        state = jnp.asarray(state, jnp.int32)
+        if action is None:
+            action = self.choose(key, self.row(table, state), params.epsilon)
+        q, forget, trace = table.q, table.forget, table.trace
+        if self.forgetting:
+            q, forget = q * forget, jnp.full_like(forget, params.mu)
+        if not self.keep_traces_between_episodes:
+            trace = traces.clear(trace)
+        return table.replace(q=q, forget=forget, trace=trace, state=state,
+                             action=jnp.asarray(action, jnp.int32))
+
+    def learn(self, key, table: Table, params: QParams, new_state, reward) -> Table:
+        """StepAgent (A.2.10): learn from the step to ``new_state`` and choose the next
+        action."""
+        new_state = jnp.asarray(new_state, jnp.int32)
+        row = self.row(table, new_state)
+        new_action = self.choose(key, row, params.epsilon)
+        best = self._best(row)
+        best = jnp.where(row[new_action] == row[best], new_action, best)
+        entry = table.state * NUM_ACTIONS + table.action
+        delta = reward + params.gamma * row[best] - table.q[entry]
+        trace = traces.visit(table.trace, entry)
+        forget = table.forget.at[entry].set(1) if self.forgetting else table.forget
+        q = traces.add_to(table.q, trace, params.alpha * delta)
+        trace = traces.decay_or_clear(trace, new_action == best, params.gamma * params.lam)
+        return table.replace(q=q, trace=trace, forget=forget, state=new_state,
+                             action=new_action)
+
+    def values(self, table: Table) -> jax.Array:
+        """Q as float[states, 4]."""
+        return table.q.reshape(self.n_states, NUM_ACTIONS)
