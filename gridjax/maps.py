@@ -305,7 +305,8 @@ def check_playable(grid) -> None:
     """Raise ``ValueError`` unless an episode on ``grid`` (a concrete map) can reach the goal:
     every start cell must have a path to it, or, with no start cell, some empty cell must."""
     grid = parse(grid)
-    dist = np.asarray(distance_field(grid, goal_position(grid)))
+    with jax.ensure_compile_time_eval():  # the map may be a constant of a traced function
+        dist = np.asarray(distance_field(grid, goal_position(grid)))
     starts = np.argwhere(grid == START)
     if len(starts):
         cut_off = [tuple(cell) for cell in starts if dist[tuple(cell)] < 0]

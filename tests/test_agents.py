@@ -206,3 +206,22 @@ def test_bad_parameters_are_named(kwargs, message):
 def test_bad_agents_are_named(name, kwargs, message):
     with pytest.raises(ValueError, match=message):
         agents.make(name, **kwargs)
+
+
+@pytest.mark.parametrize("name", agents.AGENTS)
+def test_every_agent_vmaps_over_a_thousand_trials_and_compiles_once(name):
+    chex.clear_trace_counter()  # chex counts traces per code location, across parameters
+    grid = maps.random_map(jax.random.key(12), 8, 8, 0.2)
+    keys = jax.random.split(jax.random.key(13), 1000)
+
+    @jax.jit
+    @chex.assert_max_traces(n=1)
+    def batch(keys, agent, params):
+        return run_trials(keys, grid, agent, params, 2).steps
+
+    rewards = QL_REWARDS if name in ("qlambda", "feature", "hierarchical") else FQ_REWARDS
+    for alpha in (0.7, 0.2):
+        kwargs = (dict(high=dict(alpha=alpha), low=dict(alpha=alpha))
+                  if name == "hierarchical" else dict(alpha=alpha))
+        steps = batch(keys, agents.make(name, **kwargs), env_params(rewards, 50))
+        assert steps.shape == (1000, 2) and (steps >= 1).all() and (steps <= 51).all()

@@ -147,7 +147,9 @@ def make(name: str, variant: str = "thesis", **kwargs) -> Agent:
         raise ValueError(f"variant: {variant!r} is not one of {VARIANTS}")
     thesis = variant == "thesis"
     options = {quirk: thesis for quirk in _AGENT_QUIRKS[name]}
-    options["termination"] = "goal_block" if thesis and name == "hierarchical" else "goal_cell"
+    # HQ's high level cannot see the goal cell inside the goal's block, so both variants end
+    # its episodes at the block by default (A.3.3); "goal_cell" poses QL's task.
+    options["termination"] = "goal_block" if name == "hierarchical" else "goal_cell"
     options["reduction"] = 5
     if name != "penalty_value":
         options["trace"] = "sparse"
