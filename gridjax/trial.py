@@ -26,59 +26,124 @@ class TrialResult(NamedTuple):
     env: EnvState
 
 
+class _Lane(NamedTuple):
+    """A trial in progress: its key, steps taken, episodes finished, steps per episode, the
+    first map's optimal distance, the states, and whether it waits for its next episode."""
+    key: jax.Array
+    t: jax.Array
+    episode: jax.Array
+    steps: jax.Array
+    optimal: jax.Array
+    env: EnvState
+    agent: object
+    waiting: jax.Array
+
+
+def restart_slots(lanes: int) -> int:
+    """Lanes a batch starts a new episode for in one step; an episode lasts tens of steps,
+    so a few suffice, and a lane beyond them waits one step (its result is unchanged)."""
+    return min(lanes, 4 + lanes // 16)
+
+
+class _Trial:
+    """One trial's pieces for a ``height`` × ``width`` map: its start, a step, the start of
+    the next episode (StartTrial: the rare work, done only for the lanes that need it)."""
+
+    def __init__(self, agent: Agent, env_params: EnvParams, n_episodes: int, height: int,
+                 width: int):
+        self.agent, self.n_episodes = agent, n_episodes
+        self.env, self.learner = GridWorld(height, width), agent.learner(height, width)
+        cap = env_params.max_steps + (1 if agent.cap_counts_extra_step else 0)
+        self.env_params = env_params.replace(max_steps=cap)
+
+    def begin(self, key, grid) -> _Lane:
+        k_reset, k_first, k_loop = jax.random.split(key, 3)
+        _, env_state = self.env.reset(k_reset, self.env_params, grid)
+        state = self.learner.start_episode(k_first, self.learner.init(env_state),
+                                           self.agent.params, env_state)
+        return _Lane(k_loop, jnp.int32(0), jnp.int32(0), jnp.zeros(self.n_episodes, jnp.int32),
+                     maps.optimal_distance(env_state.grid), env_state, state,
+                     jnp.asarray(False))
+
+    def running(self, lane: _Lane):
+        return lane.episode < self.n_episodes
+
+    def _ended(self, env_state: EnvState):
+        if self.agent.termination == "goal_cell":
+            return env_state.grid[env_state.position[0], env_state.position[1]] == maps.GOAL
+        block = lambda cell: features.reduce_state(cell, self.agent.reduction)
+        return (block(env_state.position) == block(env_state.goal)).all()
+
+    def step(self, lane: _Lane) -> _Lane:
+        """StepEnv and StepAgent, then the goal and cap tests (A.3). A lane whose episode
+        ended waits for :meth:`next_episode`; one whose trial ended, or that waits, idles."""
+        agent, learner, params = self.agent, self.learner, self.env_params
+        k_step = jax.random.fold_in(lane.key, 2 * lane.t)
+        _, env_state, reward, _, truncated = self.env.step_env(
+            lane.env, learner.action(lane.agent), params)
+        state = learner.step(k_step, lane.agent, agent.params, env_state, reward, params)
+        done = self._ended(env_state) | truncated
+        last = lane.episode + 1 == self.n_episodes
+        state = jax.lax.cond(done & last, lambda s: learner.end_episode(s, agent.params),
+                             lambda s: s, state)
+        stepped = lane._replace(
+            t=lane.t + 1, episode=lane.episode + done, env=env_state, agent=state,
+            steps=lane.steps.at[lane.episode].set(
+                jnp.where(done, env_state.time, lane.steps[lane.episode])),
+            waiting=done & ~last)
+        active = self.running(lane) & ~lane.waiting
+        return jax.tree_util.tree_map(lambda a, b: jnp.where(active, a, b), stepped, lane)
+
+    def next_episode(self, lane: _Lane) -> _Lane:
+        """End-of-episode learning, then StartTrial (A.2.5) for the next episode."""
+        agent, learner = self.agent, self.learner
+        k_env, k_agent = jax.random.split(jax.random.fold_in(lane.key, 2 * lane.t + 1))
+        state = learner.end_episode(lane.agent, agent.params)
+        env_state = self.env.start_episode(k_env, lane.env, self.env_params)
+        state = learner.start_episode(k_agent, state, agent.params, env_state)
+        return lane._replace(env=env_state, agent=state, waiting=jnp.asarray(False))
+
+    def advance(self, lanes: _Lane) -> _Lane:
+        """One step of a batch of lanes: every lane steps, then the waiting ones (at most
+        :func:`restart_slots` of them) start their next episode."""
+        lanes = jax.vmap(self.step)(lanes)
+        slots = restart_slots(lanes.waiting.shape[0])
+
+        def restart(lanes):
+            (chosen,) = jnp.nonzero(lanes.waiting, size=slots, fill_value=-1)
+            picked = jax.tree_util.tree_map(lambda x: x[jnp.maximum(chosen, 0)], lanes)
+            restarted = jax.vmap(self.next_episode)(picked)
+            target = jnp.where(chosen >= 0, chosen, lanes.waiting.shape[0])  # -1: dropped
+            return jax.tree_util.tree_map(lambda x, y: x.at[target].set(y, mode="drop"),
+                                          lanes, restarted)
+
+        return jax.lax.cond(lanes.waiting.any(), restart, lambda lanes: lanes, lanes)
+
+    def run(self, lanes: _Lane) -> TrialResult:
+        lanes = jax.lax.while_loop(lambda lanes: jax.vmap(self.running)(lanes).any(),
+                                   self.advance, lanes)
+        return TrialResult(lanes.steps, lanes.optimal, lanes.agent, lanes.env)
+
+
+def _as_grid(grid):
+    return jnp.asarray(maps.parse(grid) if isinstance(grid, str) else grid)
+
+
 def run_trial(key, grid, agent: Agent, env_params: EnvParams, n_episodes: int) -> TrialResult:
     """Run ``n_episodes`` episodes of ``agent`` on ``grid`` (a dynamic trial when
     ``env_params.dynamic_period`` > 0): the A.3 scripts' loop of StartTrial, StepEnv,
     StepAgent and the goal and cap tests. Jittable with ``n_episodes`` static."""
-    grid = jnp.asarray(grid) if not isinstance(grid, str) else jnp.asarray(maps.parse(grid))
-    height, width = grid.shape
-    env, learner = GridWorld(height, width), agent.learner(height, width)
-    k_reset, k_first, k_loop = jax.random.split(key, 3)
-    cap = env_params.max_steps + (1 if agent.cap_counts_extra_step else 0)
-    env_params = env_params.replace(max_steps=cap)
-    _, env_state = env.reset(k_reset, env_params, grid)
-    optimal = maps.optimal_distance(env_state.grid)
-    state = learner.start_episode(k_first, learner.init(env_state), agent.params, env_state)
-
-    def ended(env_state):
-        if agent.termination == "goal_cell":
-            return env_state.grid[env_state.position[0], env_state.position[1]] == maps.GOAL
-        block = lambda cell: features.reduce_state(cell, agent.reduction)
-        return (block(env_state.position) == block(env_state.goal)).all()
-
-    def body(carry):
-        t, episode, steps, env_state, state = carry
-        k_step, k_env, k_agent = jax.random.split(jax.random.fold_in(k_loop, t), 3)
-        _, env_state, reward, _, truncated = env.step_env(
-            env_state, learner.action(state), env_params)
-        state = learner.step(k_step, state, agent.params, env_state, reward, env_params)
-        done = ended(env_state) | truncated
-        steps = steps.at[episode].set(jnp.where(done, env_state.time, steps[episode]))
-
-        def next_episode(operand):
-            env_state, state = operand
-            state = learner.end_episode(state, agent.params)
-            env_state = env.start_episode(k_env, env_state, env_params)
-            return env_state, learner.start_episode(k_agent, state, agent.params, env_state)
-
-        last = episode + 1 == n_episodes
-        env_state, state = jax.lax.cond(
-            done & ~last, next_episode, lambda operand: operand, (env_state, state))
-        state = jax.lax.cond(done & last, lambda s: learner.end_episode(s, agent.params),
-                             lambda s: s, state)
-        return t + 1, episode + done, steps, env_state, state
-
-    init = (jnp.int32(0), jnp.int32(0), jnp.zeros(n_episodes, jnp.int32), env_state, state)
-    _, _, steps, env_state, state = jax.lax.while_loop(
-        lambda carry: carry[1] < n_episodes, body, init)
-    return TrialResult(steps, optimal, state, env_state)
+    result = run_trials(jnp.asarray(key)[None], _as_grid(grid)[None], agent, env_params,
+                        n_episodes)
+    return jax.tree_util.tree_map(lambda x: x[0], result)
 
 
 def run_trials(keys, grids, agent: Agent, env_params: EnvParams,
                n_episodes: int) -> TrialResult:
-    """``run_trial`` vmapped over ``keys`` (shape [n]) and ``grids`` ([n, H, W], or one map
-    [H, W] shared by all trials)."""
-    grids = jnp.asarray(grids)
-    grid_axis = 0 if grids.ndim == 3 else None
-    return jax.vmap(run_trial, in_axes=(0, grid_axis, None, None, None))(
-        keys, grids, agent, env_params, n_episodes)
+    """``run_trial`` for a batch: over ``keys`` (shape [n]) and ``grids`` ([n, H, W], or one
+    map [H, W] shared by all trials). All trials step together, a finished one idling until
+    the last is done; each gives what it would give alone, whatever the batch."""
+    grids = _as_grid(grids)
+    trial = _Trial(agent, env_params, n_episodes, *grids.shape[-2:])
+    lanes = jax.vmap(trial.begin, in_axes=(0, 0 if grids.ndim == 3 else None))(keys, grids)
+    return trial.run(lanes)

@@ -165,22 +165,15 @@ def test_sparse_and_dense_traces_agree():
     assert traces.trace_capacity(0.45, np.float32, exact=True) > 100
 
 
-def test_run_trials_vmaps_and_compiles_once_for_every_parameter_value():
-    grid = thesis_maps()[0]
-    keys = jax.random.split(jax.random.key(7), 1000)
+def test_run_trials_takes_one_map_per_trial():
+    keys = jax.random.split(jax.random.key(7), 8)
+    maps_ = jax.vmap(lambda k: maps.random_map(k, 8, 8, 0.2))(keys)
+    per_map = run_trials(keys, maps_, agents.make("forgetting"), env_params(FQ_REWARDS), 3)
+    assert per_map.steps.shape == (8, 3) and (per_map.steps >= 1).all()
+    np.testing.assert_array_equal(per_map.optimal, optimal_distances(maps_))
 
-    @jax.jit
-    @chex.assert_max_traces(n=1)
-    def batch(keys, agent, params):
-        return run_trials(keys, grid, agent, params, 4).steps
 
-    for alpha, epsilon in ((0.7, 0.05), (0.2, 0.3)):
-        steps = batch(keys, agents.make("qlambda", alpha=alpha, epsilon=epsilon),
-                      env_params(QL_REWARDS))
-        assert steps.shape == (1000, 4) and (steps >= 1).all()
-    maps_ = jax.vmap(lambda k: maps.random_map(k, 8, 8, 0.2))(keys[:8])
-    per_map = run_trials(keys[:8], maps_, agents.make("forgetting"), env_params(FQ_REWARDS), 3)
-    assert per_map.steps.shape == (8, 3) and (per_map.optimal >= 1).all()
+optimal_distances = jax.vmap(maps.optimal_distance)
 
 
 @pytest.mark.parametrize("kwargs, message", [
@@ -225,3 +218,19 @@ def test_every_agent_vmaps_over_a_thousand_trials_and_compiles_once(name):
                   if name == "hierarchical" else dict(alpha=alpha))
         steps = batch(keys, agents.make(name, **kwargs), env_params(rewards, 50))
         assert steps.shape == (1000, 2) and (steps >= 1).all() and (steps <= 51).all()
+
+
+def test_a_trials_result_depends_only_on_its_key_and_map():
+    """Lanes wait their turn to start an episode when many end at once: that must not
+    change what any trial does."""
+    grid = thesis_maps()[1]
+    keys = jax.random.split(jax.random.key(14), 40)
+    agent = agents.make("forgetting", epsilon=0.1)
+    params = env_params(FQ_REWARDS, 3)  # every episode is capped at once: lanes queue up
+    batch = run_trials(keys, grid, agent, params, 6)
+    alone = trial(keys[17], grid, agent, params, 6)
+    reordered = run_trials(keys[::-1], grid, agent, params, 6)
+    np.testing.assert_array_equal(batch.steps[17], alone.steps)
+    np.testing.assert_array_equal(batch.agent.q[17], alone.agent.q)
+    np.testing.assert_array_equal(reordered.steps[::-1], batch.steps)
+    np.testing.assert_array_equal(reordered.agent.q[::-1], batch.agent.q)

@@ -29,10 +29,11 @@ def env_params(max_steps=MAX_STEPS):
                      goal_reward=REWARDS[2], max_steps=max_steps)
 
 
-def listing_hq(grid, high, low, reduction, n_episodes=N_EPISODES, rng=None):
+def listing_hq(grid, high, low, reduction, n_episodes=N_EPISODES, rng=None,
+               max_steps=MAX_STEPS):
     rand = (rng or np.random.default_rng(0)).random
     return reference_agents.run_trial("HQ", grid, REWARDS, tuple(high) + (reduction,),
-                                      n_episodes, MAX_STEPS, rand, params2=tuple(low) + (3,))
+                                      n_episodes, max_steps, rand, params2=tuple(low) + (3,))
 
 
 @pytest.mark.parametrize("trace", ["dense", "exact"])
@@ -77,11 +78,12 @@ def test_exploring_hierarchical_agent_agrees_with_the_listing_in_distribution():
     grid = grids((8, 10), 1, seed=4)[0]
     rng = np.random.default_rng(8)
     high = low = (0.7, 0.5, 0.9, 0.1)
-    listing = np.array([listing_hq(grid, high, low, 3, 8, rng)["steps"] for _ in range(40)])
+    listing = np.array([listing_hq(grid, high, low, 3, 8, rng, max_steps=150)["steps"]
+                        for _ in range(40)])
     agent = agents.make("hierarchical", reduction=3, high=dict(epsilon=0.1),
                         low=dict(epsilon=0.1))
     keys = jax.random.split(jax.random.key(9), 400)
-    ours = np.asarray(run_trials(keys, grid, agent, env_params(), 8).steps)
+    ours = np.asarray(run_trials(keys, grid, agent, env_params(150), 8).steps)
     for episodes in (slice(0, 2), slice(2, 8)):
         a, b = ours[:, episodes].mean(axis=1), listing[:, episodes].mean(axis=1)
         se = np.sqrt(a.var() / len(a) + b.var() / len(b))

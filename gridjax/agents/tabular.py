@@ -94,10 +94,10 @@ class TabularQ:
         """EGreedy / FGreedy / HGreedy (A.2.7): with probability ε a random action (uniform
         over four, or action 0 with ``exploration_picks_first_action``), else the best,
         ties to the lowest index."""
-        k_explore, k_action = jax.random.split(key)
-        explore = jax.random.uniform(k_explore) < epsilon
+        draw = jax.random.uniform(key, (2,), dtype=jnp.result_type(float))
+        explore = draw[0] < epsilon
         random_action = (jnp.int32(0) if self.exploration_picks_first_action
-                         else jax.random.randint(k_action, (), 0, NUM_ACTIONS))
+                         else jnp.floor(draw[1] * NUM_ACTIONS).astype(jnp.int32))
         return jnp.where(explore, random_action, self._best(values)).astype(jnp.int32)
 
     def begin(self, key, table: Table, params: QParams, state, action=None) -> Table:
