@@ -2,12 +2,14 @@
 
 from importlib.metadata import PackageNotFoundError, version
 
-from gridjax import features, maps
+from gridjax import agents, features, maps, metrics
 from gridjax.env import EnvParams, EnvState, GridWorld
+from gridjax.trial import TrialResult, run_trial, run_trials
 
 try:
     __version__ = version("gridjax")
 except PackageNotFoundError:  # running from a checkout that was not installed
     __version__ = "0.0.0"
 
-__all__ = ["EnvParams", "EnvState", "GridWorld", "features", "maps", "__version__"]
+__all__ = ["EnvParams", "EnvState", "GridWorld", "TrialResult", "agents", "features", "maps",
+           "metrics", "run_trial", "run_trials", "__version__"]

@@ -106,18 +106,21 @@ class GridWorld:
 
     A dynamic trial's start and goal are drawn distinct: in the listing a trial whose start
     equals its goal never finds a map and runs for ever, so its results hold no such trial.
+    ``dynamic=False`` promises that ``dynamic_period`` is 0: episode starts then never redraw
+    the map, and a compiled program holds no map generator for them.
     """
 
     num_actions = NUM_ACTIONS
 
     def __init__(self, height: int, width: int, generator: str = "blob",
-                 max_attempts: int = maps.DEFAULT_MAX_ATTEMPTS):
+                 max_attempts: int = maps.DEFAULT_MAX_ATTEMPTS, dynamic: bool = True):
         if height < 2 or width < 2:
             raise ValueError(f"size: a gridworld must be at least 2x2, got {height}x{width}")
         if generator not in maps.GENERATORS:
             raise ValueError(f"generator: {generator!r} is not one of {maps.GENERATORS}")
         self.height, self.width = height, width
         self.generator, self.max_attempts = generator, max_attempts
+        self.dynamic = dynamic
 
     @property
     def default_params(self) -> EnvParams:
@@ -168,13 +171,15 @@ class GridWorld:
         k_map, k_start = jax.random.split(key)
         episode = state.episode + 1
         period = params.dynamic_period
-        redraw = (jnp.asarray(active) & (jnp.asarray(period) > 0)
-                  & (episode % jnp.maximum(period, 1) == 0))
-        sample = self._sample(k_map, params, state.start, state.goal, redraw)
-        grid = jnp.where(redraw & sample.found, sample.grid, state.grid)
+        grid, failures = state.grid, state.map_failures
+        if self.dynamic:
+            redraw = (jnp.asarray(active) & (jnp.asarray(period) > 0)
+                      & (episode % jnp.maximum(period, 1) == 0))
+            sample = self._sample(k_map, params, state.start, state.goal, redraw)
+            grid = jnp.where(redraw & sample.found, sample.grid, grid)
+            failures = failures + (redraw & ~sample.found)
         new = state.replace(grid=grid, position=_choose_start(k_start, grid),
-                            time=jnp.int32(0), episode=episode,
-                            map_failures=state.map_failures + (redraw & ~sample.found))
+                            time=jnp.int32(0), episode=episode, map_failures=failures)
         return jax.tree_util.tree_map(lambda a, b: jnp.where(active, a, b), new, state)
 
     def step_env(self, state: EnvState, action, params: EnvParams):

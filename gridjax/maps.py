@@ -301,18 +301,47 @@ _sample_map_jit = jax.jit(sample_map, static_argnames=("height", "width", "gener
 
 
 
-def check_playable(grid) -> None:
-    """Raise ``ValueError`` unless an episode on ``grid`` (a concrete map) can reach the goal:
-    every start cell must have a path to it, or, with no start cell, some empty cell must."""
-    grid = parse(grid)
-    with jax.ensure_compile_time_eval():  # the map may be a constant of a traced function
-        dist = np.asarray(distance_field(grid, goal_position(grid)))
+def playable(grid: jax.Array) -> jax.Array:
+    """Whether an episode on ``grid`` can reach the goal (bool, jittable): every start cell
+    has a path to it, or, with no start cell, some empty cell has."""
+    grid = jnp.asarray(grid)
+    reached = distance_field(grid, goal_position(grid)) >= 0
+    starts = grid == START
+    return jnp.where(starts.any(), (reached | ~starts).all(), (reached & (grid == EMPTY)).any())
+
+
+_playable_batch = jax.jit(jax.vmap(playable))
+
+
+def check_playable(grids) -> None:
+    """Raise ``ValueError`` unless every concrete map (one [H, W], or a batch [N, H, W]) is a
+    valid map (see :func:`parse`) on which an episode can reach the goal; the error names the
+    map of a batch and the start cell that is cut off."""
+    grids = np.asarray(grids) if not isinstance(grids, str) else parse(grids)
+    batch = grids.reshape((-1,) + grids.shape[-2:])
+    for index in _check_codes(batch):
+        parse(batch[index])  # raises, naming what is wrong and where
+    with jax.ensure_compile_time_eval():  # the maps may be constants of a traced function
+        ok = np.asarray(_playable_batch(batch.astype(np.int8)))
+    if ok.all():
+        return
+    index = int(np.argmin(ok))
+    grid = batch[index]
+    prefix = f"map {index}: " if grids.ndim == 3 else "map: "
     starts = np.argwhere(grid == START)
-    if len(starts):
-        cut_off = [tuple(cell) for cell in starts if dist[tuple(cell)] < 0]
-        if cut_off:
-            row, col = cut_off[0]
-            raise ValueError(f"map: no path from the start cell at row {row}, column {col} "
-                             f"to the goal ({len(cut_off)} of {len(starts)} start cells cut off)")
-    elif not ((grid == EMPTY) & (dist >= 0)).any():
-        raise ValueError("map: has no start cell and no empty cell with a path to the goal")
+    if not len(starts):
+        raise ValueError(prefix + "has no start cell and no empty cell with a path to the goal")
+    with jax.ensure_compile_time_eval():
+        dist = np.asarray(distance_field(grid, goal_position(grid)))
+    cut_off = [tuple(cell) for cell in starts if dist[tuple(cell)] < 0]
+    row, col = cut_off[0]
+    raise ValueError(prefix + f"no path from the start cell at row {row}, column {col} to "
+                     f"the goal ({len(cut_off)} of {len(starts)} start cells cut off)")
+
+
+def _check_codes(batch: np.ndarray):
+    """Indices of the maps of a batch that :func:`parse` would refuse."""
+    bad_codes = ~np.isin(batch, (EMPTY, OBSTACLE, GOAL, START)).all(axis=(1, 2))
+    goals = (batch == GOAL).sum(axis=(1, 2))
+    small = batch.shape[1] < 2 or batch.shape[2] < 2
+    return np.flatnonzero(bad_codes | (goals != 1) | small)

@@ -6,14 +6,17 @@ This runner moves all trials in lock step: a batch takes as long as its longest 
 
 from __future__ import annotations
 
+import functools
 from typing import NamedTuple
 
 import jax
 import jax.numpy as jnp
+import numpy as np
 
 from gridjax import features, maps
 from gridjax.agents import Agent
 from gridjax.env import EnvParams, EnvState, GridWorld
+from gridjax.validation import concrete
 
 
 class TrialResult(NamedTuple):
@@ -50,9 +53,10 @@ class _Trial:
     the next episode (StartTrial: the rare work, done only for the lanes that need it)."""
 
     def __init__(self, agent: Agent, env_params: EnvParams, n_episodes: int, height: int,
-                 width: int):
+                 width: int, dynamic: bool):
         self.agent, self.n_episodes = agent, n_episodes
-        self.env, self.learner = GridWorld(height, width), agent.learner(height, width)
+        self.env = GridWorld(height, width, dynamic=dynamic)
+        self.learner = agent.learner(height, width)
         cap = env_params.max_steps + (1 if agent.cap_counts_extra_step else 0)
         self.env_params = env_params.replace(max_steps=cap)
 
@@ -126,15 +130,31 @@ class _Trial:
 
 
 def _as_grid(grid):
-    return jnp.asarray(maps.parse(grid) if isinstance(grid, str) else grid)
+    grid = maps.parse(grid) if isinstance(grid, str) else grid
+    if concrete(grid) is not None:
+        maps.check_playable(grid)
+    return jnp.asarray(grid, jnp.int8)
+
+
+def _may_be_dynamic(env_params: EnvParams) -> bool:
+    period = concrete(env_params.dynamic_period)
+    return period is None or bool(np.any(period > 0))
+
+
+@functools.partial(jax.jit, static_argnames=("n_episodes", "dynamic"))
+def _run_batch(keys, grids, agent: Agent, env_params: EnvParams, n_episodes: int,
+               dynamic: bool):
+    trial = _Trial(agent, env_params, n_episodes, *grids.shape[-2:], dynamic)
+    lanes = jax.vmap(trial.begin, in_axes=(0, 0 if grids.ndim == 3 else None))(keys, grids)
+    return trial.run(lanes)
 
 
 def run_trial(key, grid, agent: Agent, env_params: EnvParams, n_episodes: int) -> TrialResult:
     """Run ``n_episodes`` episodes of ``agent`` on ``grid`` (a dynamic trial when
     ``env_params.dynamic_period`` > 0): the A.3 scripts' loop of StartTrial, StepEnv,
-    StepAgent and the goal and cap tests. Jittable with ``n_episodes`` static."""
-    result = run_trials(jnp.asarray(key)[None], _as_grid(grid)[None], agent, env_params,
-                        n_episodes)
+    StepAgent and the goal and cap tests. Compiled once per agent kind and map size."""
+    result = _run_batch(jnp.asarray(key)[None], _as_grid(grid)[None], agent, env_params,
+                        n_episodes=n_episodes, dynamic=_may_be_dynamic(env_params))
     return jax.tree_util.tree_map(lambda x: x[0], result)
 
 
@@ -142,8 +162,7 @@ def run_trials(keys, grids, agent: Agent, env_params: EnvParams,
                n_episodes: int) -> TrialResult:
     """``run_trial`` for a batch: over ``keys`` (shape [n]) and ``grids`` ([n, H, W], or one
     map [H, W] shared by all trials). All trials step together, a finished one idling until
-    the last is done; each gives what it would give alone, whatever the batch."""
-    grids = _as_grid(grids)
-    trial = _Trial(agent, env_params, n_episodes, *grids.shape[-2:])
-    lanes = jax.vmap(trial.begin, in_axes=(0, 0 if grids.ndim == 3 else None))(keys, grids)
-    return trial.run(lanes)
+    the last is done; each gives what it would give alone, whatever the batch. Concrete maps
+    are checked first (see :func:`maps.check_playable`)."""
+    return _run_batch(keys, _as_grid(grids), agent, env_params, n_episodes=n_episodes,
+                      dynamic=_may_be_dynamic(env_params))

@@ -234,3 +234,13 @@ def test_a_trials_result_depends_only_on_its_key_and_map():
     np.testing.assert_array_equal(batch.agent.q[17], alone.agent.q)
     np.testing.assert_array_equal(reordered.steps[::-1], batch.steps)
     np.testing.assert_array_equal(reordered.agent.q[::-1], batch.agent.q)
+
+
+def test_a_dynamic_trial_redraws_the_map_and_keeps_learning():
+    grid = thesis_maps()[0]
+    params = env_params(QL_REWARDS).replace(dynamic_period=1, density=0.2)
+    result = trial(jax.random.key(15), grid, agents.make("qlambda"), params, 6)
+    final = np.asarray(result.env.grid)
+    assert not np.array_equal(final, grid) and int(result.env.episode) == 6
+    assert final[tuple(np.asarray(result.env.goal))] == maps.GOAL
+    assert int(maps.optimal_distance(final)) >= 1 and (np.asarray(result.steps) >= 1).all()
