@@ -12,7 +12,7 @@ import jax
 import numpy as np
 
 from gridjax import EnvParams, agents, maps, metrics
-from gridjax.trial import run_trials
+from gridjax.pool import run_trials
 
 
 def main():

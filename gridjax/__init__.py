@@ -4,7 +4,8 @@ from importlib.metadata import PackageNotFoundError, version
 
 from gridjax import agents, features, maps, metrics
 from gridjax.env import EnvParams, EnvState, GridWorld
-from gridjax.trial import TrialResult, run_trial, run_trials
+from gridjax.pool import run_trial, run_trials
+from gridjax.trial import TrialResult
 
 try:
     __version__ = version("gridjax")

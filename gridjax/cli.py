@@ -1,11 +1,25 @@
-"""The ``gridjax`` command line. The only module that reads argv or prints for a person."""
+"""The ``gridjax`` command line. The only module that reads argv or prints for a person.
+
+    gridjax sweep CONFIG [--out DIR] [--trials N] [--episodes N] [--seed S] [--quiet]
+    gridjax show DIR          the summary as a table, beside the thesis's where it has one
+    gridjax plot DIR          (re)draw the plots
+    gridjax validate CONFIG   check a config without running it
+    gridjax map ...           draw a random map
+"""
 
 from __future__ import annotations
 
 import argparse
+import json
+import os
 import sys
+import time
+from pathlib import Path
 
 import gridjax
+
+CACHE_DIR = Path(os.environ.get("GRIDJAX_CACHE", Path.home() / ".cache" / "gridjax" / "xla"))
+LOG_EVERY_S = 5.0
 
 
 def _map(args) -> int:
@@ -20,11 +34,177 @@ def _map(args) -> int:
     return 0
 
 
+def _load(args):
+    from gridjax import config
+
+    cfg = config.load(args.config)
+    return cfg.replace(trials=args.trials, episodes=args.episodes, seed=args.seed)
+
+
+def _validate(args) -> int:
+    cfg = _load(args)
+    points = cfg.points()
+    programs = len({p.signature for p in points})
+    print(f"{args.config}: valid. {len(points)} points x {cfg.trials} trials x "
+          f"{cfg.episodes} episodes, {len(cfg.groups)} group(s), {programs} kind(s) of "
+          f"compiled program")
+    return 0
+
+
+class _Progress:
+    """Trials finished of all, agent-steps per second and an ETA: a tqdm bar on a
+    terminal, a log line every few seconds otherwise, nothing with --quiet."""
+
+    def __init__(self, quiet: bool, stream=sys.stderr):
+        self.quiet, self.stream = quiet, stream
+        self.bar, self.started, self.logged = None, time.monotonic(), 0.0
+
+    def __call__(self, done: int, total: int, steps: int) -> None:
+        if self.quiet:
+            return
+        elapsed = max(time.monotonic() - self.started, 1e-9)
+        if self.stream.isatty():
+            from tqdm import tqdm
+
+            if self.bar is None:
+                self.bar = tqdm(total=total, unit="trial", file=self.stream, smoothing=0.1)
+            self.bar.update(done - self.bar.n)
+            self.bar.set_postfix_str(f"{steps / elapsed / 1e6:.2f} M steps/s", refresh=True)
+        elif time.monotonic() - self.logged >= LOG_EVERY_S or done == total:
+            self.logged = time.monotonic()
+            eta = (total - done) * elapsed / done if done else float("nan")
+            print(f"{done}/{total} trials, {steps} agent-steps, "
+                  f"{steps / elapsed / 1e6:.2f} M steps/s, ETA {eta:.0f} s",
+                  file=self.stream, flush=True)
+
+    def close(self):
+        if self.bar is not None:
+            self.bar.close()
+
+
+def _sweep(args) -> int:
+    import jax
+
+    from gridjax import sweep
+
+    if not jax.config.jax_compilation_cache_dir:  # compiled programs kept across runs
+        jax.config.update("jax_compilation_cache_dir", str(CACHE_DIR))
+        jax.config.update("jax_persistent_cache_min_compile_time_secs", 1.0)
+    cfgs = [_load(argparse.Namespace(**dict(vars(args), config=path)))
+            for path in args.config]
+    if args.out and len(cfgs) > 1:
+        raise ValueError("--out: give one config with --out, or let each go to "
+                         "results/<name>")
+    for cfg in cfgs:
+        progress = _Progress(args.quiet)
+        try:
+            out = sweep.run(cfg, args.out, on_progress=progress, lanes=args.lanes)
+        finally:
+            progress.close()
+        manifest = json.loads((out / "manifest.json").read_text())
+        print(f"{cfg.name}: {manifest['points']} points in {manifest['wall_s']:.1f} s "
+              f"({manifest['compile_s']:.1f} s compiling), "
+              f"{(manifest['useful_steps_per_s'] or 0) / 1e6:.2f} M agent-steps/s; "
+              f"results in {out}")
+    return 0
+
+
+def _show(args) -> int:
+    from gridjax import results, thesis
+
+    res = results.load(args.directory)
+    swept = list(dict.fromkeys(path for p in res.points for path in p["values"]))
+    table = res.config["config"].get("thesis")
+    beside = [None] * len(res.points)
+    if table in thesis.TABLES:
+        def parameters(point):
+            params = _agent_of(point).params
+            return lambda path: _lookup(params, path)
+        beside = thesis.beside(table, [parameters(p) for p in res.points])
+    header = ["point", "agent"] + [p.split(".", 1)[1] for p in swept] + [
+        "avg time [95% CI]", "best (opt)", "eps to best", "capped"]
+    if table in thesis.TABLES:
+        header += [f"{table}: avg", "best (opt)", "eps"]
+    rows = []
+    for row, point, theirs in zip(res.summary, res.points, beside):
+        cells = [row["point"], row["label"]] + [row.get(p, "") for p in swept] + [
+            f"{float(row['average_time']):.1f} [{float(row['average_time_ci_low']):.1f}, "
+            f"{float(row['average_time_ci_high']):.1f}]",
+            f"{float(row['best_performance']):.1f} ({float(row['optimal_distance']):.1f})",
+            row["episodes_to_best"], f"{100 * float(row['capped_share']):.1f}%"]
+        if table in thesis.TABLES:
+            cells += ([f"{theirs['average_time']}", f"{theirs['best_performance']} "
+                       f"({theirs['optimal_distance']})", f"{theirs['episodes_to_best']}"]
+                      if theirs else ["", "", ""])
+        rows.append([str(c) for c in cells])
+    widths = [max(len(r[i]) for r in rows + [header]) for i in range(len(header))]
+    m = res.manifest
+    print(f"{m['name']}: {m['trials']} trials x {m['episodes']} episodes per point, seed "
+          f"{m['seed']}" + (f"; beside {table} of the thesis" if table in thesis.TABLES
+                            else ""))
+    for r in [header] + rows:
+        print("  ".join(c.rjust(w) for c, w in zip(r, widths)))
+    return 0
+
+
+def _agent_of(point: dict):
+    from gridjax import agents
+
+    spec = dict(point["agent"])
+    return agents.make(spec.pop("name"), **spec)
+
+
+def _lookup(params, path: str):
+    for key in path.split("."):
+        params = getattr(params, key)
+    return params
+
+
+def _plot(args) -> int:
+    from gridjax import plots, results
+
+    res = results.load(args.directory)
+    for path in plots.write_all(res.directory, res.points, res.steps, res.summary):
+        print(path)
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog="gridjax", description="Tabular reinforcement learning on gridworlds, in JAX.")
     parser.add_argument("--version", action="version", version=f"gridjax {gridjax.__version__}")
     commands = parser.add_subparsers(dest="command", required=True)
+
+    run = commands.add_parser(
+        "sweep", help="run sweep configs into results directories",
+        description="Run each CONFIG (TOML) into results/<name>/ (or --out). A sweep "
+                    "stopped at any point continues where it stopped when run again.")
+    run.add_argument("config", nargs="+", help="sweep config files (TOML)")
+    run.add_argument("--out", help="results directory (default results/<name>)")
+    run.add_argument("--lanes", type=int, default=128, help="lanes per batch (default 128)")
+    check = commands.add_parser("validate", help="check a sweep config without running it",
+                                description="Check a sweep config: keys, types, ranges.")
+    check.add_argument("config")
+    for sub in (run, check):
+        sub.add_argument("--trials", type=int, help="trials per point (overrides config)")
+        sub.add_argument("--episodes", type=int, help="episodes per trial (overrides config)")
+        sub.add_argument("--seed", type=int, help="seed (overrides config)")
+    run.add_argument("--quiet", action="store_true", help="no progress output")
+    run.set_defaults(run=_sweep)
+    check.set_defaults(run=_validate)
+
+    show = commands.add_parser("show", help="print a results directory's summary",
+                               description="Print the summary of a results directory as a "
+                                           "table, beside the thesis's numbers when its "
+                                           "config names a thesis table.")
+    show.add_argument("directory")
+    show.set_defaults(run=_show)
+    plot = commands.add_parser("plot", help="draw a results directory's plots",
+                               description="Draw the plots of a results directory into "
+                                           "its plots/ folder.")
+    plot.add_argument("directory")
+    plot.set_defaults(run=_plot)
+
     draw = commands.add_parser("map", help="draw a random map and print it",
                                description="Draw a random map (thesis A.2.2) and print it "
                                            "with its optimal start-to-goal distance.")
@@ -44,6 +224,10 @@ def main(argv=None) -> int:
     except ValueError as error:
         print(f"gridjax: error: {error}", file=sys.stderr)
         return 2
+    except KeyboardInterrupt:
+        print("gridjax: interrupted; run the same command again to continue",
+              file=sys.stderr)
+        return 130
 
 
 if __name__ == "__main__":

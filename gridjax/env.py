@@ -131,22 +131,32 @@ class GridWorld:
                                generator=self.generator, max_attempts=self.max_attempts,
                                active=active)
 
+    def draw_map(self, key, params: EnvParams, active=True) -> maps.MapSample:
+        """A trial's first map (InitEnvironment, A.2.1): for a static trial one drawn as
+        RandomMap(Size, Density) draws it, start and goal included; for a dynamic one with a
+        start and goal drawn first, distinct (not with ``dynamic=False``). With ``active``
+        false (traced) nothing is drawn (see :func:`maps.sample_map`)."""
+        k_map, k_cells = jax.random.split(key)
+        dynamic = jnp.asarray(params.dynamic_period) > 0
+        active = jnp.asarray(active)
+        static_map = self._sample(k_map, params, None, None, active & ~dynamic)
+        if not self.dynamic:
+            return static_map
+        start, goal = _distinct_cells(k_cells, self.height, self.width)
+        dynamic_map = self._sample(k_map, params, start, goal, active & dynamic)
+        return jax.tree_util.tree_map(lambda d, s: jnp.where(dynamic, d, s), dynamic_map,
+                                      static_map)
+
     def reset(self, key, params: EnvParams, grid=None):
         """Start a trial (InitEnvironment, A.2.1, then the first StartTrial) and return
-        ``(obs, state)``. On ``grid`` when given (a dynamic trial keeps its goal and the
-        start cell drawn here), else on a fresh random map: for a static trial one drawn as
-        RandomMap(Size, Density) draws it, start and goal included; for a dynamic one with a
-        start and goal drawn first, as InitEnvironment does."""
-        k_map, k_cells, k_start, k_episode = jax.random.split(key, 4)
-        dynamic = jnp.asarray(params.dynamic_period) > 0
+        ``(obs, state)``: on ``grid`` when given (a dynamic trial keeps its goal and the
+        start cell drawn here), else on a fresh map from :meth:`draw_map`."""
+        k_map, k_start, k_episode = jax.random.split(key, 3)
         if grid is None:
-            start, goal = _distinct_cells(k_cells, self.height, self.width)
-            static_map = self._sample(k_map, params, None, None, ~dynamic)
-            dynamic_map = self._sample(k_map, params, start, goal, dynamic)
-            grid = jnp.where(dynamic, dynamic_map.grid, static_map.grid)
-            failures = jnp.where(dynamic, ~dynamic_map.found, ~static_map.found)
-            maps.check_found(~failures, params.density, self.height, self.width,
+            sample = self.draw_map(k_map, params)
+            maps.check_found(sample.found, params.density, self.height, self.width,
                              self.max_attempts)
+            grid, failures = sample.grid, ~sample.found
         else:
             if isinstance(grid, str) or concrete(grid) is not None:
                 grid = maps.parse(grid)

@@ -1,22 +1,18 @@
-"""One trial (thesis A.3): an agent learning on one map for a number of episodes, as a
-pure function; and ``run_trials``, the same vmapped over keys and/or maps.
-
-This runner moves all trials in lock step: a batch takes as long as its longest trial.
-"""
+"""One trial (thesis A.3): an agent learning on one map for a number of episodes, as the
+pieces a lane of :mod:`gridjax.pool` runs: its start, one step, the start of the next
+episode. A lane carries its own parameters, so lanes of one batch may run different points
+of a sweep."""
 
 from __future__ import annotations
 
-import functools
 from typing import NamedTuple
 
 import jax
 import jax.numpy as jnp
-import numpy as np
 
 from gridjax import features, maps
 from gridjax.agents import Agent
 from gridjax.env import EnvParams, EnvState, GridWorld
-from gridjax.validation import concrete
 
 
 class TrialResult(NamedTuple):
@@ -29,47 +25,45 @@ class TrialResult(NamedTuple):
     env: EnvState
 
 
-class _Lane(NamedTuple):
+class Lane(NamedTuple):
     """A trial in progress: its key, steps taken, episodes finished, steps per episode, the
-    first map's optimal distance, the states, and whether it waits for its next episode."""
+    states, whether it waits for its next episode, and its parameters
+    (``env_params.max_steps`` is the cap as the agent counts it)."""
     key: jax.Array
     t: jax.Array
     episode: jax.Array
     steps: jax.Array
-    optimal: jax.Array
     env: EnvState
     agent: object
     waiting: jax.Array
+    agent_params: object
+    env_params: EnvParams
 
 
-def restart_slots(lanes: int) -> int:
-    """Lanes a batch starts a new episode for in one step; an episode lasts tens of steps,
-    so a few suffice, and a lane beyond them waits one step (its result is unchanged)."""
-    return min(lanes, 4 + lanes // 16)
+class Trial:
+    """A trial's pieces for ``agent`` (its kind and options; the parameters come with each
+    lane) on ``height`` × ``width`` maps. ``dynamic=False`` promises static maps, so no map
+    generator is compiled into episode starts."""
 
-
-class _Trial:
-    """One trial's pieces for a ``height`` × ``width`` map: its start, a step, the start of
-    the next episode (StartTrial: the rare work, done only for the lanes that need it)."""
-
-    def __init__(self, agent: Agent, env_params: EnvParams, n_episodes: int, height: int,
-                 width: int, dynamic: bool):
+    def __init__(self, agent: Agent, n_episodes: int, height: int, width: int,
+                 dynamic: bool, generator: str = "blob",
+                 max_attempts: int = maps.DEFAULT_MAX_ATTEMPTS):
         self.agent, self.n_episodes = agent, n_episodes
-        self.env = GridWorld(height, width, dynamic=dynamic)
+        self.env = GridWorld(height, width, generator, max_attempts, dynamic=dynamic)
         self.learner = agent.learner(height, width)
-        cap = env_params.max_steps + (1 if agent.cap_counts_extra_step else 0)
-        self.env_params = env_params.replace(max_steps=cap)
 
-    def begin(self, key, grid) -> _Lane:
+    def begin(self, key, grid, agent_params, env_params: EnvParams) -> Lane:
+        """InitEnvironment on ``grid``, the agent's InitAgent and first StartTrial."""
         k_reset, k_first, k_loop = jax.random.split(key, 3)
-        _, env_state = self.env.reset(k_reset, self.env_params, grid)
+        extra = 1 if self.agent.cap_counts_extra_step else 0
+        env_params = env_params.replace(max_steps=env_params.max_steps + extra)
+        _, env_state = self.env.reset(k_reset, env_params, grid)
         state = self.learner.start_episode(k_first, self.learner.init(env_state),
-                                           self.agent.params, env_state)
-        return _Lane(k_loop, jnp.int32(0), jnp.int32(0), jnp.zeros(self.n_episodes, jnp.int32),
-                     maps.optimal_distance(env_state.grid), env_state, state,
-                     jnp.asarray(False))
+                                           agent_params, env_state)
+        return Lane(k_loop, jnp.int32(0), jnp.int32(0), jnp.zeros(self.n_episodes, jnp.int32),
+                    env_state, state, jnp.asarray(False), agent_params, env_params)
 
-    def running(self, lane: _Lane):
+    def running(self, lane: Lane):
         return lane.episode < self.n_episodes
 
     def _ended(self, env_state: EnvState):
@@ -78,17 +72,17 @@ class _Trial:
         block = lambda cell: features.reduce_state(cell, self.agent.reduction)
         return (block(env_state.position) == block(env_state.goal)).all()
 
-    def step(self, lane: _Lane) -> _Lane:
+    def step(self, lane: Lane) -> Lane:
         """StepEnv and StepAgent, then the goal and cap tests (A.3). A lane whose episode
         ended waits for :meth:`next_episode`; one whose trial ended, or that waits, idles."""
-        agent, learner, params = self.agent, self.learner, self.env_params
+        learner, params = self.learner, lane.agent_params
         k_step = jax.random.fold_in(lane.key, 2 * lane.t)
         _, env_state, reward, _, truncated = self.env.step_env(
-            lane.env, learner.action(lane.agent), params)
-        state = learner.step(k_step, lane.agent, agent.params, env_state, reward, params)
+            lane.env, learner.action(lane.agent), lane.env_params)
+        state = learner.step(k_step, lane.agent, params, env_state, reward, lane.env_params)
         done = self._ended(env_state) | truncated
         last = lane.episode + 1 == self.n_episodes
-        state = jax.lax.cond(done & last, lambda s: learner.end_episode(s, agent.params),
+        state = jax.lax.cond(done & last, lambda s: learner.end_episode(s, params),
                              lambda s: s, state)
         stepped = lane._replace(
             t=lane.t + 1, episode=lane.episode + done, env=env_state, agent=state,
@@ -98,71 +92,11 @@ class _Trial:
         active = self.running(lane) & ~lane.waiting
         return jax.tree_util.tree_map(lambda a, b: jnp.where(active, a, b), stepped, lane)
 
-    def next_episode(self, lane: _Lane) -> _Lane:
+    def next_episode(self, lane: Lane) -> Lane:
         """End-of-episode learning, then StartTrial (A.2.5) for the next episode."""
-        agent, learner = self.agent, self.learner
+        learner, params = self.learner, lane.agent_params
         k_env, k_agent = jax.random.split(jax.random.fold_in(lane.key, 2 * lane.t + 1))
-        state = learner.end_episode(lane.agent, agent.params)
-        env_state = self.env.start_episode(k_env, lane.env, self.env_params)
-        state = learner.start_episode(k_agent, state, agent.params, env_state)
+        state = learner.end_episode(lane.agent, params)
+        env_state = self.env.start_episode(k_env, lane.env, lane.env_params)
+        state = learner.start_episode(k_agent, state, params, env_state)
         return lane._replace(env=env_state, agent=state, waiting=jnp.asarray(False))
-
-    def advance(self, lanes: _Lane) -> _Lane:
-        """One step of a batch of lanes: every lane steps, then the waiting ones (at most
-        :func:`restart_slots` of them) start their next episode."""
-        lanes = jax.vmap(self.step)(lanes)
-        slots = restart_slots(lanes.waiting.shape[0])
-
-        def restart(lanes):
-            (chosen,) = jnp.nonzero(lanes.waiting, size=slots, fill_value=-1)
-            picked = jax.tree_util.tree_map(lambda x: x[jnp.maximum(chosen, 0)], lanes)
-            restarted = jax.vmap(self.next_episode)(picked)
-            target = jnp.where(chosen >= 0, chosen, lanes.waiting.shape[0])  # -1: dropped
-            return jax.tree_util.tree_map(lambda x, y: x.at[target].set(y, mode="drop"),
-                                          lanes, restarted)
-
-        return jax.lax.cond(lanes.waiting.any(), restart, lambda lanes: lanes, lanes)
-
-    def run(self, lanes: _Lane) -> TrialResult:
-        lanes = jax.lax.while_loop(lambda lanes: jax.vmap(self.running)(lanes).any(),
-                                   self.advance, lanes)
-        return TrialResult(lanes.steps, lanes.optimal, lanes.agent, lanes.env)
-
-
-def _as_grid(grid):
-    grid = maps.parse(grid) if isinstance(grid, str) else grid
-    if concrete(grid) is not None:
-        maps.check_playable(grid)
-    return jnp.asarray(grid, jnp.int8)
-
-
-def _may_be_dynamic(env_params: EnvParams) -> bool:
-    period = concrete(env_params.dynamic_period)
-    return period is None or bool(np.any(period > 0))
-
-
-@functools.partial(jax.jit, static_argnames=("n_episodes", "dynamic"))
-def _run_batch(keys, grids, agent: Agent, env_params: EnvParams, n_episodes: int,
-               dynamic: bool):
-    trial = _Trial(agent, env_params, n_episodes, *grids.shape[-2:], dynamic)
-    lanes = jax.vmap(trial.begin, in_axes=(0, 0 if grids.ndim == 3 else None))(keys, grids)
-    return trial.run(lanes)
-
-
-def run_trial(key, grid, agent: Agent, env_params: EnvParams, n_episodes: int) -> TrialResult:
-    """Run ``n_episodes`` episodes of ``agent`` on ``grid`` (a dynamic trial when
-    ``env_params.dynamic_period`` > 0): the A.3 scripts' loop of StartTrial, StepEnv,
-    StepAgent and the goal and cap tests. Compiled once per agent kind and map size."""
-    result = _run_batch(jnp.asarray(key)[None], _as_grid(grid)[None], agent, env_params,
-                        n_episodes=n_episodes, dynamic=_may_be_dynamic(env_params))
-    return jax.tree_util.tree_map(lambda x: x[0], result)
-
-
-def run_trials(keys, grids, agent: Agent, env_params: EnvParams,
-               n_episodes: int) -> TrialResult:
-    """``run_trial`` for a batch: over ``keys`` (shape [n]) and ``grids`` ([n, H, W], or one
-    map [H, W] shared by all trials). All trials step together, a finished one idling until
-    the last is done; each gives what it would give alone, whatever the batch. Concrete maps
-    are checked first (see :func:`maps.check_playable`)."""
-    return _run_batch(keys, _as_grid(grids), agent, env_params, n_episodes=n_episodes,
-                      dynamic=_may_be_dynamic(env_params))

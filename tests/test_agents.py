@@ -14,7 +14,7 @@ import reference_agents
 from gridjax import agents, maps
 from gridjax.agents import traces
 from gridjax.env import EnvParams, GridWorld
-from gridjax.trial import run_trial, run_trials
+from gridjax.pool import run_trial, run_trials
 
 QL_REWARDS = (-5.0, -1.0, 1000.0)
 FQ_REWARDS = (5.0, 1.0, -1000.0)

@@ -9,7 +9,7 @@ import reference
 import reference_agents
 from gridjax import agents, maps
 from gridjax.env import EnvParams
-from gridjax.trial import run_trial, run_trials
+from gridjax.pool import run_trial, run_trials
 
 REWARDS = (-5.0, -1.0, 1000.0)
 N_EPISODES = 25

@@ -8,7 +8,7 @@ import reference
 import reference_agents
 from gridjax import agents, maps
 from gridjax.env import EnvParams
-from gridjax.trial import run_trial
+from gridjax.pool import run_trial
 
 PENALTIES = (5.0, 1.0, 1.0)  # obstacle, step, goal: penalties, as Eq. 4.1's p
 N_EPISODES = 20

@@ -1,0 +1,93 @@
+"""A sweep's plots (matplotlib, written as PNG): the learning curve of every point with its
+95 % band, and for each group the average time to completion against the swept parameter,
+one line per agent, as the thesis's figures plot it (§6.1)."""
+
+from __future__ import annotations
+
+import io
+from pathlib import Path
+
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt  # noqa: E402
+import numpy as np  # noqa: E402
+
+from gridjax import metrics, results  # noqa: E402
+
+
+def learning_curves(ax, steps: np.ndarray, labels: list[str]):
+    """Mean steps per episode over trials, with a 95 % band, one line per point;
+    ``steps[point, trial, episode]``."""
+    episodes = np.arange(1, steps.shape[-1] + 1)
+    for point_steps, label in zip(steps, labels):
+        mean = point_steps.mean(axis=0)
+        half = (metrics.Z_95 * point_steps.std(axis=0, ddof=1) / np.sqrt(len(point_steps))
+                if len(point_steps) > 1 else np.zeros_like(mean))
+        (line,) = ax.plot(episodes, mean, label=label, lw=1)
+        ax.fill_between(episodes, mean - half, mean + half, color=line.get_color(), alpha=0.2)
+    ax.set_xlabel("episode")
+    ax.set_ylabel("steps to goal (mean over trials)")
+    ax.set_yscale("log")
+    ax.legend(fontsize="small")
+    return ax
+
+
+def metric_against(ax, rows: list[dict], param: str, metric: str = "average_time"):
+    """``metric`` (with its 95 % interval when it has one) against ``param``, one line per
+    agent label; ``rows`` as :func:`results.summary_rows` makes them."""
+    for label in dict.fromkeys(row["label"] for row in rows):
+        mine = sorted((row for row in rows if row["label"] == label),
+                      key=lambda row: float(row[param]))
+        x = [float(row[param]) for row in mine]
+        y = np.array([float(row[metric]) for row in mine])
+        if f"{metric}_ci_low" in mine[0]:
+            low = y - np.array([float(row[f"{metric}_ci_low"]) for row in mine])
+            high = np.array([float(row[f"{metric}_ci_high"]) for row in mine]) - y
+            ax.errorbar(x, y, yerr=[low, high], marker="o", capsize=3, label=label)
+        else:
+            ax.plot(x, y, marker="o", label=label)
+    ax.set_xlabel(param)
+    ax.set_ylabel(metric.replace("_", " "))
+    ax.legend(fontsize="small")
+    return ax
+
+
+def save(figure, path) -> None:
+    buffer = io.BytesIO()
+    figure.savefig(buffer, format="png", dpi=100, bbox_inches="tight")
+    plt.close(figure)
+    results.write_atomic(path, buffer.getvalue())
+
+
+def _label(point: dict) -> str:
+    values = ", ".join(f"{path.split('.')[-1]}={value}" for path, value in
+                       point["values"].items())
+    return f"{point['label']} {values}".strip()
+
+
+def write_all(out, points: list[dict], steps: np.ndarray, rows: list[dict]) -> list[Path]:
+    """Every plot of a results directory under ``out/plots``; returns their paths."""
+    out = Path(out) / "plots"
+    written = []
+    for group in sorted({p["group"] for p in points}):
+        index = [p["index"] for p in points if p["group"] == group]
+        figure, ax = plt.subplots(figsize=(7, 4.5))
+        learning_curves(ax, steps[index], [_label(points[i]) for i in index])
+        ax.set_title(f"group {group}: learning curves")
+        written.append(out / f"curves_group{group}.png")
+        save(figure, written[-1])
+        group_rows = [rows[i] for i in index]
+        swept = [path for path in points[index[0]]["values"]
+                 if len({str(r[path]) for r in group_rows}) > 1]
+        for param in swept:
+            try:
+                [float(r[param]) for r in group_rows]
+            except (TypeError, ValueError):
+                continue  # a swept option (a name, a variant) has no axis
+            figure, ax = plt.subplots(figsize=(6, 4))
+            metric_against(ax, group_rows, param)
+            ax.set_title(f"group {group}: average time to completion")
+            written.append(out / f"group{group}_{param.replace('.', '_')}.png")
+            save(figure, written[-1])
+    return written

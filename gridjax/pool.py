@@ -1,0 +1,321 @@
+"""A pool of trials run on a batch of lanes (DESIGN §3): one compiled program for many
+trials of one agent kind and map size, whatever their parameters.
+
+Each lane runs one trial at a time; a lane whose trial ends hands its steps to the results
+and takes the next job of the pool. When no jobs are left and at most half the lanes are
+busy, the busy ones are gathered into a batch half as wide, so the tail of long trials does
+not hold idle lanes. Episode and trial starts, the rare work, run only for the few lanes
+that need them. A trial's result depends only on its job (key, map, parameters), never on
+the lane that ran it, the lane count or the pool's size.
+"""
+
+from __future__ import annotations
+
+import functools
+import time
+from typing import Callable, NamedTuple
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from gridjax import maps
+from gridjax.agents import Agent
+from gridjax.env import EnvParams
+from gridjax.trial import Lane, Trial, TrialResult
+from gridjax.validation import concrete
+
+DEFAULT_LANES = 256
+REPORT_EVERY = 4096
+"""Iterations between two progress reports from inside a compiled pool."""
+
+
+class Jobs(NamedTuple):
+    """The trials of a pool, one row each: the trial's key, its parameters and its first
+    map (int8[J, H, W])."""
+    key: jax.Array
+    agent_params: object
+    env_params: EnvParams
+    grid: jax.Array
+
+
+class PoolResult(NamedTuple):
+    """steps: int32[J, n_episodes]; agent, env: the final states of each job's trial, or
+    ``None`` unless asked for; useful_steps: uint32, the steps the agents took; lane_steps:
+    float32, lane-steps computed (their ratio is the lane utilisation)."""
+    steps: jax.Array
+    agent: object
+    env: object
+    useful_steps: jax.Array
+    lane_steps: jax.Array
+
+
+class _Pool(NamedTuple):
+    lanes: Lane
+    job: jax.Array          # int32[L], the job a lane runs, -1 for none
+    next_job: jax.Array
+    steps: jax.Array
+    final: object
+    useful_steps: jax.Array
+    iteration: jax.Array
+
+
+def restart_slots(lanes: int) -> int:
+    """Lanes a batch starts a new episode for in one step; an episode lasts tens of steps,
+    so a few suffice, and a lane beyond them waits one step (its result is unchanged)."""
+    return min(lanes, 4 + lanes // 16)
+
+
+def trial_slots(lanes: int) -> int:
+    """Lanes that may finish a trial and take a new job in one step (a trial lasts
+    thousands of steps)."""
+    return min(lanes, 1 + lanes // 64)
+
+
+_progress_sink: list[Callable] = []
+
+
+def _report(done, useful_steps):
+    for sink in _progress_sink:
+        sink(int(done), int(useful_steps))
+
+
+class reporting:
+    """``with pool.reporting(fn):`` calls ``fn(trials_done, agent_steps)`` from inside the
+    compiled pools run meanwhile with ``report=True``, every :data:`REPORT_EVERY` steps."""
+
+    def __init__(self, sink: Callable):
+        self.sink = sink
+
+    def __enter__(self):
+        _progress_sink.append(self.sink)
+        return self
+
+    def __exit__(self, *exc):
+        _progress_sink.remove(self.sink)
+
+
+def _take(tree, index):
+    return jax.tree_util.tree_map(lambda x: x[index], tree)
+
+
+def _put(tree, index, values):
+    """Scatter ``values`` into ``tree`` at ``index``; an index out of range is dropped."""
+    return jax.tree_util.tree_map(lambda x, y: x.at[index].set(y, mode="drop"), tree, values)
+
+
+class _Program:
+    def __init__(self, agent: Agent, n_episodes: int, height: int, width: int, dynamic: bool,
+                 generator: str, max_attempts: int, keep_final: bool, report: bool):
+        self.trial = Trial(agent, n_episodes, height, width, dynamic, generator, max_attempts)
+        self.keep_final, self.report = keep_final, report
+
+    def start(self, jobs: Jobs, job, active) -> Lane:
+        """Lanes begun for ``job`` (int32[k]); those not ``active`` idle."""
+        row = _take(jobs, jnp.maximum(job, 0))
+        lanes = jax.vmap(self.trial.begin)(row.key, row.grid, row.agent_params,
+                                           row.env_params)
+        return self._idle_unless(lanes, active)
+
+    def _idle_unless(self, lanes: Lane, live) -> Lane:
+        """Lanes with ``live`` false marked as done, so they neither step nor restart."""
+        return lanes._replace(episode=jnp.where(live, lanes.episode, self.trial.n_episodes),
+                              waiting=lanes.waiting & live)
+
+    def _restart_episodes(self, pool: _Pool) -> _Pool:
+        (chosen,) = jnp.nonzero(pool.lanes.waiting, size=restart_slots(pool.job.shape[0]),
+                                fill_value=pool.job.shape[0])
+        restarted = jax.vmap(self.trial.next_episode)(_take(pool.lanes, chosen))
+        return pool._replace(lanes=_put(pool.lanes, chosen, restarted))
+
+    def _hand_in(self, pool: _Pool, chosen) -> _Pool:
+        """Write the results of the lanes ``chosen`` (out of range: none) at their jobs."""
+        width = pool.job.shape[0]
+        lanes, job = _take(pool.lanes, chosen), pool.job[jnp.minimum(chosen, width - 1)]
+        target = jnp.where(chosen < width, job, pool.steps.shape[0])
+        pool = pool._replace(steps=pool.steps.at[target].set(lanes.steps, mode="drop"))
+        if self.keep_final:
+            pool = pool._replace(final=_put(pool.final, target, (lanes.agent, lanes.env)))
+        return pool
+
+    def _finish_trials(self, pool: _Pool, jobs: Jobs, n_jobs) -> _Pool:
+        """Hand in the lanes whose trial ended, and give them the next jobs."""
+        width = pool.job.shape[0]
+        ended = (pool.job >= 0) & ~jax.vmap(self.trial.running)(pool.lanes)
+        (chosen,) = jnp.nonzero(ended, size=trial_slots(width), fill_value=width)
+        valid = chosen < width
+        pool = self._hand_in(pool, chosen)
+        new_job = pool.next_job + jnp.cumsum(valid, dtype=jnp.int32) - 1
+        gets_job = valid & (new_job < n_jobs)
+        new_lanes = self.start(jobs, new_job, gets_job)
+        return pool._replace(
+            lanes=_put(pool.lanes, chosen, new_lanes), job=pool.job.at[chosen].set(
+                jnp.where(gets_job, new_job, -1), mode="drop"),
+            next_job=jnp.minimum(pool.next_job + valid.sum(dtype=jnp.int32), n_jobs))
+
+    def advance(self, pool: _Pool, jobs: Jobs, n_jobs) -> _Pool:
+        """One step of every lane, then the episode and trial starts that are due."""
+        busy = (pool.job >= 0) & jax.vmap(self.trial.running)(pool.lanes) & ~pool.lanes.waiting
+        pool = pool._replace(lanes=jax.vmap(self.trial.step)(pool.lanes),
+                             useful_steps=pool.useful_steps + busy.sum(dtype=jnp.uint32),
+                             iteration=pool.iteration + 1)
+        pool = jax.lax.cond(pool.lanes.waiting.any(), self._restart_episodes, lambda p: p,
+                            pool)
+        if self.pooled:
+            ended = (pool.job >= 0) & ~jax.vmap(self.trial.running)(pool.lanes)
+            pool = jax.lax.cond(ended.any(), lambda p: self._finish_trials(p, jobs, n_jobs),
+                                lambda p: p, pool)
+        if self.report:
+            jax.lax.cond(pool.iteration % REPORT_EVERY == 0,
+                         lambda: jax.debug.callback(_report, self.done(pool),
+                                                    pool.useful_steps),
+                         lambda: None)
+        return pool
+
+    def done(self, pool: _Pool):
+        """Jobs whose trial has been handed in."""
+        return pool.next_job - self.busy(pool).sum(dtype=jnp.int32)
+
+    def busy(self, pool: _Pool):
+        """Lanes holding a job: a pooled lane until it hands its trial in, otherwise
+        until the trial ends (it is handed in after the loop)."""
+        if self.pooled:
+            return pool.job >= 0
+        return (pool.job >= 0) & jax.vmap(self.trial.running)(pool.lanes)
+
+    def run(self, jobs: Jobs, n_jobs, widths: tuple) -> PoolResult:
+        """With one lane per row and one width, no lane ever takes a second job: the loop
+        then holds no trial starts, and compiles faster."""
+        n_rows = jobs.key.shape[0]
+        lanes = widths[0]
+        self.pooled = widths != (n_rows,)
+        job = jnp.where(jnp.arange(lanes) < n_jobs, jnp.arange(lanes), -1)
+        first = self.start(jobs, job, job >= 0)
+        final = None
+        if self.keep_final:
+            final = jax.tree_util.tree_map(
+                lambda x: jnp.zeros((n_rows,) + x.shape[1:], x.dtype), (first.agent, first.env))
+        pool = _Pool(first, job, jnp.minimum(n_jobs, lanes),
+                     jnp.zeros((n_rows, self.trial.n_episodes), jnp.int32),
+                     final,
+                     jnp.uint32(0), jnp.int32(0))
+        iterations = []
+        for width, narrower in zip(widths, widths[1:] + (0,)):
+            def going(pool, narrower=narrower):
+                busy = self.busy(pool).sum()
+                return (busy > 0) & ~((pool.next_job >= n_jobs) & (busy <= narrower))
+
+            before = pool.iteration
+            pool = jax.lax.while_loop(going, lambda p: self.advance(p, jobs, n_jobs), pool)
+            iterations.append(pool.iteration - before)
+            if not narrower:
+                break
+            (keep,) = jnp.nonzero(pool.job >= 0, size=narrower, fill_value=0)
+            job = jnp.where(jnp.arange(narrower) < (pool.job >= 0).sum(), pool.job[keep], -1)
+            pool = pool._replace(lanes=self._idle_unless(_take(pool.lanes, keep), job >= 0),
+                                 job=job)
+        if not self.pooled:
+            pool = self._hand_in(pool, jnp.arange(lanes))
+        agent, env = pool.final if self.keep_final else (None, None)
+        lane_steps = sum(n.astype(jnp.float32) * w for n, w in zip(iterations, widths))
+        return PoolResult(pool.steps, agent, env,
+                          pool.useful_steps, lane_steps)
+
+
+@functools.partial(jax.jit, static_argnames=(
+    "agent_kind", "n_episodes", "height", "width", "dynamic", "generator", "max_attempts",
+    "widths", "keep_final", "report"))
+def _run(jobs: Jobs, n_jobs, agent_kind: Agent, n_episodes: int, height: int, width: int,
+         dynamic: bool, generator: str, max_attempts: int, widths: tuple, keep_final: bool,
+         report: bool) -> PoolResult:
+    program = _Program(agent_kind, n_episodes, height, width, dynamic, generator,
+                       max_attempts, keep_final, report)
+    return program.run(jobs, n_jobs, widths)
+
+
+def lane_widths(lanes: int, n_rows: int, narrowest: int | None = None) -> tuple:
+    """The batch widths a pool runs at: ``lanes`` (at most one per job), then, if
+    ``narrowest`` is smaller, that width for the tail. Each width compiles its own loop, so
+    a pool has at most two."""
+    lanes = max(1, min(lanes, n_rows))
+    narrowest = lanes if narrowest is None else max(1, min(narrowest, lanes))
+    return (lanes,) if narrowest >= lanes else (lanes, narrowest)
+
+
+def _static(agent: Agent, n_episodes: int, height: int, width: int, n_rows: int, *,
+            dynamic: bool = True, generator: str = "blob",
+            max_attempts: int = maps.DEFAULT_MAX_ATTEMPTS, lanes: int = DEFAULT_LANES,
+            narrowest: int | None = None, keep_final: bool = False,
+            report: bool = False) -> dict:
+    kind = Agent(agent.name, agent.variant, None, agent.options, agent.capacities)
+    return dict(agent_kind=kind, n_episodes=n_episodes, height=height, width=width,
+                dynamic=dynamic, generator=generator, max_attempts=max_attempts,
+                widths=lane_widths(lanes, n_rows, narrowest), keep_final=keep_final,
+                report=report)
+
+
+def run_pool(jobs: Jobs, agent: Agent, n_episodes: int, height: int, width: int, *,
+             n_jobs=None, **options) -> PoolResult:
+    """Run the first ``n_jobs`` (traced; all by default) of ``jobs`` for ``n_episodes``
+    each, on ``lanes`` lanes, narrowing to ``narrowest`` lanes for the tail (see
+    :func:`lane_widths`). ``agent`` gives the kind, options and trace sizes; each job
+    carries its own parameters. Compiled once per agent kind, shapes and ``options``
+    (``dynamic``, ``generator``, ``max_attempts``, ``lanes``, ``narrowest``,
+    ``keep_final``, ``report``); rows of ``jobs`` beyond ``n_jobs`` are padding."""
+    n_rows = jobs.key.shape[0]
+    n_jobs = n_rows if n_jobs is None else n_jobs
+    return _run(jobs, jnp.asarray(n_jobs, jnp.int32),
+                **_static(agent, n_episodes, height, width, n_rows, **options))
+
+
+def compile_pool(jobs: Jobs, agent: Agent, n_episodes: int, height: int, width: int,
+                 **options):
+    """:func:`run_pool` compiled ahead of time for jobs shaped like ``jobs``: returns
+    ``(run, seconds)``, ``run(jobs, n_jobs)`` giving a :class:`PoolResult`."""
+    start = time.perf_counter()
+    static = _static(agent, n_episodes, height, width, jobs.key.shape[0], **options)
+    compiled = _run.lower(jobs, jnp.int32(0), **static).compile()
+    return (lambda jobs, n_jobs: compiled(jobs, jnp.asarray(n_jobs, jnp.int32)),
+            time.perf_counter() - start)
+
+
+def _as_grid(grid):
+    grid = maps.parse(grid) if isinstance(grid, str) else grid
+    if concrete(grid) is not None:
+        maps.check_playable(grid)
+    return jnp.asarray(grid, jnp.int8)
+
+
+def _may_be_dynamic(env_params: EnvParams) -> bool:
+    period = concrete(env_params.dynamic_period)
+    return period is None or bool(np.any(period > 0))
+
+
+_optimal_distances = jax.jit(jax.vmap(maps.optimal_distance))
+
+
+def _broadcast(tree, n: int):
+    return jax.tree_util.tree_map(lambda x: jnp.broadcast_to(x, (n,) + jnp.shape(x)), tree)
+
+
+def run_trials(keys, grids, agent: Agent, env_params: EnvParams, n_episodes: int, *,
+               lanes: int = DEFAULT_LANES) -> TrialResult:
+    """Run ``n_episodes`` episodes of ``agent`` on each map, one trial per key: the A.3
+    scripts' loop of StartTrial, StepEnv, StepAgent and the goal and cap tests (a dynamic
+    trial when ``env_params.dynamic_period`` > 0). ``keys``: [n]; ``grids``: [n, H, W], or
+    one map [H, W] for all. Each trial gives what it would give alone, whatever the batch.
+    Concrete maps are checked first (see :func:`maps.check_playable`)."""
+    grids = _as_grid(grids)
+    n = keys.shape[0]
+    jobs = Jobs(keys, _broadcast(agent.params, n), _broadcast(env_params, n),
+                grid=jnp.broadcast_to(grids, (n,) + grids.shape[-2:]))
+    result = run_pool(jobs, agent, n_episodes, *grids.shape[-2:],
+                      dynamic=_may_be_dynamic(env_params), lanes=lanes, keep_final=True)
+    return TrialResult(result.steps, _optimal_distances(jobs.grid), result.agent, result.env)
+
+
+def run_trial(key, grid, agent: Agent, env_params: EnvParams, n_episodes: int) -> TrialResult:
+    """:func:`run_trials` for one trial."""
+    result = run_trials(jnp.asarray(key)[None], _as_grid(grid)[None], agent, env_params,
+                        n_episodes)
+    return jax.tree_util.tree_map(lambda x: x[0], result)

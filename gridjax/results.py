@@ -1,0 +1,122 @@
+"""A sweep's results directory (DESIGN §2), written atomically and read back.
+
+- ``config.json``: the config as given and its resolved points;
+- ``chunks/*.npz``: the finished pieces of a running sweep (what a resumed run keeps);
+- ``steps.npz``: ``steps[point, trial, episode]``, ``optimal[point, trial]`` and each
+  point's swept values;
+- ``summary.csv``: one row per point, its values and Table 6.1's measures with 95 % CIs;
+- ``manifest.json``: versions, seed, wall and compile seconds, agent-steps per second;
+- ``plots/*.png``.
+
+Every file is written to a temporary name and renamed, so a crash never leaves a file that
+looks complete but is not.
+"""
+
+from __future__ import annotations
+
+import csv
+import dataclasses
+import io
+import json
+import os
+import tempfile
+from pathlib import Path
+
+import numpy as np
+
+from gridjax import metrics
+
+SUMMARY_COLUMNS = (
+    "average_time", "average_time_ci_low", "average_time_ci_high", "best_performance",
+    "episodes_to_best", "trial_best_performance", "trial_episodes_to_best",
+    "optimal_distance", "capped_share")
+
+
+def write_atomic(path, data: bytes | str) -> None:
+    """Write ``data`` to ``path`` through a temporary file in the same directory."""
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    handle, temporary = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.")
+    try:
+        with os.fdopen(handle, "wb") as file:
+            file.write(data.encode() if isinstance(data, str) else data)
+            file.flush()
+            os.fsync(file.fileno())
+        os.replace(temporary, path)
+    except BaseException:
+        os.unlink(temporary)
+        raise
+
+
+def save_arrays(path, **arrays) -> None:
+    buffer = io.BytesIO()
+    np.savez_compressed(buffer, **arrays)
+    write_atomic(path, buffer.getvalue())
+
+
+def load_arrays(path) -> dict:
+    with np.load(path) as data:
+        return {key: data[key] for key in data.files}
+
+
+def write_json(path, value) -> None:
+    write_atomic(path, json.dumps(value, indent=2, sort_keys=True) + "\n")
+
+
+def summary_rows(points: list[dict], steps: np.ndarray, optimal: np.ndarray,
+                 caps: list[int]) -> list[dict]:
+    """One row per point: its index, group, label, swept values, and the measures of
+    :func:`metrics.summarise` (``caps``: each point's step count of a capped episode)."""
+    rows = []
+    for point, point_steps, point_optimal, cap in zip(points, steps, optimal, caps):
+        s = metrics.summarise(point_steps, point_optimal, cap=cap)
+        row = {"point": point["index"], "group": point["group"], "label": point["label"]}
+        row.update(point["values"])
+        row.update({key: s[key] for key in SUMMARY_COLUMNS if key in s})
+        row["average_time_ci_low"], row["average_time_ci_high"] = s["average_time_ci"]
+        row["trials"], row["episodes"] = s["trials"], s["episodes"]
+        rows.append(row)
+    return rows
+
+
+def write_summary(path, rows: list[dict]) -> None:
+    columns = list(dict.fromkeys(key for row in rows for key in row))
+    buffer = io.StringIO()
+    writer = csv.DictWriter(buffer, columns, lineterminator="\n")
+    writer.writeheader()
+    for row in rows:
+        writer.writerow({key: _cell(row.get(key, "")) for key in columns})
+    write_atomic(path, buffer.getvalue())
+
+
+def _cell(value):
+    return f"{value:.6g}" if isinstance(value, float) else value
+
+
+@dataclasses.dataclass(frozen=True)
+class Results:
+    """A finished sweep read back: ``steps[point, trial, episode]``, ``optimal[point,
+    trial]``, ``points`` (index, group, label, swept values), ``summary`` (rows of
+    summary.csv as dicts of strings), ``config`` and ``manifest``."""
+    directory: Path
+    steps: np.ndarray
+    optimal: np.ndarray
+    points: list
+    summary: list
+    config: dict
+    manifest: dict
+
+
+def load(directory) -> Results:
+    """Read a results directory written by :func:`gridjax.sweep.run`."""
+    directory = Path(directory)
+    if not (directory / "manifest.json").exists():
+        state = "unfinished (run the sweep again to finish it)" if (
+            directory / "config.json").exists() else "not a results directory"
+        raise ValueError(f"results: {directory} is {state}")
+    arrays = load_arrays(directory / "steps.npz")
+    with open(directory / "summary.csv", newline="") as file:
+        summary = list(csv.DictReader(file))
+    config = json.loads((directory / "config.json").read_text())
+    return Results(directory, arrays["steps"], arrays["optimal"], config["points"], summary,
+                   config, json.loads((directory / "manifest.json").read_text()))

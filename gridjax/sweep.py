@@ -1,0 +1,296 @@
+"""Run a sweep config (:mod:`gridjax.config`) into a results directory
+(:mod:`gridjax.results`): the thesis's experiments as one compiled pool per kind of point.
+
+Groups run in order (a ``keep = "best"`` group decides the value later groups use). Within
+a group, points that share a compiled program (:attr:`config.Point.signature`) run as one
+pool of (point, trial) jobs, cut into chunks of at most ``chunk_jobs`` jobs. Each finished
+chunk is saved at once, so a sweep stopped at any moment and run again redoes at most the
+chunks that were running, and ends with the same results: a trial's result depends only on
+its point, its index and the seed.
+"""
+
+from __future__ import annotations
+
+import functools
+import json
+import platform
+import time
+from pathlib import Path
+from typing import Callable
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+import gridjax
+from gridjax import config as configs
+from gridjax import maps, pool, results
+from gridjax.agents import Agent
+from gridjax.env import GridWorld
+
+DEFAULT_LANES = 128
+DEFAULT_NARROWEST = 16
+NARROW_FROM = 100_000
+"""Trial-episodes in a chunk from which its pool narrows for the tail: a second batch width
+costs a second compiled loop, worth it only when the run is long."""
+RESULTS_ROOT = Path("results")
+
+load_config = configs.load
+config_from_dict = configs.from_dict
+
+
+def trial_keys(seed: int, point_index, trial):
+    """The key of each (point, trial): the only randomness a trial has besides its map."""
+    root = jax.random.fold_in(jax.random.key(seed), 0)
+    return jax.vmap(lambda p, t: jax.random.fold_in(jax.random.fold_in(root, p), t))(
+        jnp.asarray(point_index), jnp.asarray(trial))
+
+
+def map_keys(seed: int, mode: str, point_index, group, trial):
+    """The key each (point, trial) draws its first map from, per ``env.maps`` mode
+    (:data:`config.MAP_MODES`): equal keys and equal densities give equal maps."""
+    root = jax.random.fold_in(jax.random.key(seed), 1)
+    zero = np.zeros_like(trial)
+    outer, inner = {"per_trial": (group, trial), "per_job": (point_index, trial),
+                    "per_point": (point_index, zero), "per_group": (group, zero),
+                    "shared": (zero, zero)}[mode]
+    root = jax.random.fold_in(root, list(configs.MAP_MODES).index(mode))
+    return jax.vmap(lambda a, b: jax.random.fold_in(jax.random.fold_in(root, a), b))(
+        jnp.asarray(outer), jnp.asarray(inner))
+
+
+def _stack(trees):
+    return jax.tree_util.tree_map(lambda *leaves: np.stack(leaves), *trees)
+
+
+class _Program:
+    """Points that share one compiled pool, and how to run a chunk of their jobs."""
+
+    def __init__(self, points: list[configs.Point], cfg: configs.Config, options: dict):
+        self.points, self.cfg, self.options = points, cfg, options
+        made = [p.make_agent() for p in points]
+        capacities = points[0].signature[3]
+        self.agent = Agent(made[0].name, made[0].variant, None, made[0].options, capacities)
+        self.agent_params = _stack([a.params for a in made])
+        self.env_params = _stack([p.env_params() for p in points])
+        self.jobs = [(i, trial) for i in range(len(points)) for trial in range(cfg.trials)]
+
+    def chunks(self, chunk_jobs: int) -> list[list[tuple[int, int]]]:
+        n = -(-len(self.jobs) // chunk_jobs)
+        size = -(-len(self.jobs) // n)
+        return [self.jobs[i:i + size] for i in range(0, len(self.jobs), size)]
+
+    def job_arrays(self, chunk: list[tuple[int, int]], rows: int, cache: dict):
+        """The chunk's jobs padded to ``rows``, their first maps drawn, and the seconds
+        spent compiling the map generator (0 when already compiled); a map that could not
+        be drawn is an error naming its point."""
+        local = np.array([i for i, _ in chunk] + [chunk[0][0]] * (rows - len(chunk)))
+        trial = np.array([t for _, t in chunk] + [chunk[0][1]] * (rows - len(chunk)))
+        index = np.array([p.index for p in self.points])[local]
+        group = np.array([p.group for p in self.points])[local]
+        env = self.points[0].env
+        take = lambda tree: jax.tree_util.tree_map(lambda x: jnp.asarray(x[local]), tree)
+        env_params = take(self.env_params)
+        keys = map_keys(self.cfg.seed, env["maps"], index, group, trial)
+        draw, seconds = _map_generator(keys, env_params, self.points[0], cache)
+        sample, optimal = draw(keys, env_params)
+        missing = np.flatnonzero(~np.asarray(sample.found)[:len(chunk)])
+        if missing.size:
+            point = self.points[local[missing[0]]]
+            height, width = point.size
+            raise ValueError(
+                f"env.density: {point.env['density']} leaves no path from start to goal in "
+                f"{point.env['max_attempts']} attempts on a {height}x{width} map (point "
+                f"{point.index}, {point.values or 'the base point'}); lower it")
+        jobs = pool.Jobs(trial_keys(self.cfg.seed, index, trial), take(self.agent_params),
+                         env_params, sample.grid)
+        return jobs, np.asarray(optimal), seconds
+
+    def compiled(self, rows: int, cache: dict):
+        """The compiled pool for chunks of ``rows`` jobs, and the seconds spent compiling
+        it (0 when already compiled)."""
+        height, width = self.points[0].size
+        env = self.points[0].env
+        key = (self.points[0].signature, self.cfg.episodes, rows)
+        if key in cache:
+            return cache[key], 0.0
+        narrowest = (self.options["narrowest"] if rows * self.cfg.episodes >= NARROW_FROM
+                     else None)
+        jobs = self.job_arrays(self.jobs[:1], rows, cache)[0]
+        cache[key], seconds = pool.compile_pool(
+            jobs, self.agent, self.cfg.episodes, height, width,
+            dynamic=self.points[0].signature[-1], generator=env["generator"],
+            max_attempts=env["max_attempts"], report=True, lanes=self.options["lanes"],
+            narrowest=narrowest)
+        return cache[key], seconds
+
+
+@functools.partial(jax.jit, static_argnames=("height", "width", "generator", "max_attempts",
+                                             "dynamic"))
+def _draw_maps(keys, env_params, height: int, width: int, generator: str, max_attempts: int,
+               dynamic: bool):
+    """First maps, and their optimal distances."""
+    env = GridWorld(height, width, generator, max_attempts, dynamic=dynamic)
+    sample = jax.vmap(env.draw_map)(keys, env_params)
+    return sample, jax.vmap(maps.optimal_distance)(sample.grid)
+
+
+def _map_generator(keys, env_params, point: configs.Point, cache: dict):
+    """The compiled first-map generator for ``point``'s map shape, and its compile
+    seconds (0 when already compiled)."""
+    height, width = point.size
+    static = dict(height=height, width=width, generator=point.env["generator"],
+                  max_attempts=point.env["max_attempts"], dynamic=point.signature[-1])
+    key = ("maps", keys.shape[0]) + tuple(static.values())
+    if key in cache:
+        return cache[key], 0.0
+    start = time.perf_counter()
+    cache[key] = _draw_maps.lower(keys, env_params, **static).compile()
+    return cache[key], time.perf_counter() - start
+
+
+def _programs(points, cfg, options) -> list[_Program]:
+    by_signature: dict = {}
+    for point in points:
+        by_signature.setdefault(point.signature, []).append(point)
+    return [_Program(group, cfg, options) for group in by_signature.values()]
+
+
+def _cap(point: configs.Point) -> int:
+    extra = point.make_agent().cap_counts_extra_step
+    return point.env["max_steps"] + (1 if extra else 0)
+
+
+def _point_record(point: configs.Point) -> dict:
+    return {"index": point.index, "group": point.group, "label": point.label,
+            "values": point.values, "agent": point.agent, "env": point.env}
+
+
+def run(cfg: configs.Config, out=None, *, on_progress: Callable | None = None,
+        lanes: int = DEFAULT_LANES, narrowest: int = DEFAULT_NARROWEST,
+        chunk_jobs: int | None = None) -> Path:
+    """Run ``cfg`` into ``out`` (default ``results/<name>``), resuming what a previous run
+    of the same config left there. ``on_progress(trials_done, trials_total, agent_steps)``
+    is called from inside the compiled pools every few thousand steps. Returns the
+    directory."""
+    out = Path(out) if out is not None else RESULTS_ROOT / cfg.name
+    _claim(out, cfg)
+    chunk_jobs = chunk_jobs or 8 * lanes
+    options = dict(lanes=lanes, narrowest=narrowest)
+    total = len(cfg.points()) * cfg.trials
+    done, steps_done, cache = 0, 0, {}
+    started, compile_s, run_s, lane_steps = time.perf_counter(), 0.0, 0.0, 0.0
+    kept: dict = {}
+    chunk_results: dict[int, dict] = {}
+    for group, entry in enumerate(cfg.groups):
+        points = [p for p in cfg.points(kept) if p.group == group]
+        for p_index, program in enumerate(_programs(points, cfg, options)):
+            chunks = program.chunks(chunk_jobs)
+            rows = len(chunks[0])
+            for c_index, chunk in enumerate(chunks):
+                path = out / "chunks" / f"g{group:02d}-p{p_index:02d}-c{c_index:04d}.npz"
+                expected = np.array([program.points[i].index for i, _ in chunk])
+                if path.exists():
+                    saved = results.load_arrays(path)
+                    if not np.array_equal(saved["point"], expected):
+                        raise ValueError(f"results: {path} belongs to another sweep; "
+                                         f"remove {out} or choose another --out")
+                else:
+                    run_chunk, seconds = program.compiled(rows, cache)
+                    jobs, optimal, map_seconds = program.job_arrays(chunk, rows, cache)
+                    compile_s += seconds + map_seconds
+                    offset = (done, steps_done)
+
+                    def sink(finished, agent_steps, offset=offset):
+                        if on_progress:
+                            on_progress(offset[0] + finished, total, offset[1] + agent_steps)
+
+                    began = time.perf_counter()
+                    with pool.reporting(sink):
+                        result = run_chunk(jobs, len(chunk))
+                        result = jax.tree_util.tree_map(np.asarray, result)
+                    seconds = time.perf_counter() - began
+                    saved = {"point": expected, "trial": np.array([t for _, t in chunk]),
+                             "steps": result.steps[:len(chunk)],
+                             "optimal": optimal[:len(chunk)],
+                             "useful_steps": np.uint64(result.useful_steps),
+                             "lane_steps": np.float64(result.lane_steps),
+                             "seconds": np.float64(seconds)}
+                    results.save_arrays(path, **saved)
+                chunk_results[len(chunk_results)] = saved
+                done += len(chunk)
+                steps_done += int(saved["useful_steps"])
+                run_s += float(saved["seconds"])
+                lane_steps += float(saved["lane_steps"])
+                if on_progress:
+                    on_progress(done, total, steps_done)
+        if entry["keep"] == "best":
+            kept = _keep_best(kept, entry["param"], points, chunk_results, cfg)
+    points = cfg.points(kept)
+    steps = np.zeros((len(points), cfg.trials, cfg.episodes), np.int32)
+    optimal = np.zeros((len(points), cfg.trials), np.int32)
+    for saved in chunk_results.values():
+        steps[saved["point"], saved["trial"]] = saved["steps"]
+        optimal[saved["point"], saved["trial"]] = saved["optimal"]
+    _write(out, cfg, points, steps, optimal, dict(
+        wall_s=time.perf_counter() - started, compile_s=compile_s, run_s=run_s,
+        agent_steps=steps_done, lane_steps=lane_steps))
+    return out
+
+
+def _keep_best(kept: dict, param: str, points, chunk_results: dict, cfg) -> dict:
+    """For each agent, the value of ``param`` with the least average time to completion."""
+    mean: dict[int, list] = {}
+    for saved in chunk_results.values():
+        for point, steps in zip(saved["point"], saved["steps"]):
+            mean.setdefault(int(point), []).append(steps.mean())
+    kept = {label: dict(values) for label, values in kept.items()}
+    for label in dict.fromkeys(p.label for p in points):
+        mine = [p for p in points if p.label == label]
+        best = min(mine, key=lambda p: (np.mean(mean[p.index]), p.index))
+        kept.setdefault(label, {})[param] = best.values[param]
+    return kept
+
+
+def _claim(out: Path, cfg: configs.Config) -> None:
+    """Start ``out`` for ``cfg``, or check that what it holds came from the same config."""
+    record = out / "config.json"
+    if record.exists():
+        if json.loads(record.read_text())["config"] != cfg.raw:
+            raise ValueError(f"results: {out} holds a sweep with another config; remove it "
+                             f"or choose another --out")
+        return
+    if out.exists() and any(out.iterdir()):
+        raise ValueError(f"results: {out} exists and is not a results directory")
+    results.write_json(record, {"config": cfg.raw, "points": []})
+
+
+def _write(out: Path, cfg: configs.Config, points, steps, optimal, timing: dict) -> None:
+    from gridjax import plots
+
+    records = [_point_record(p) for p in points]
+    results.write_json(out / "config.json", {"config": cfg.raw, "points": records})
+    swept = sorted({path for p in points for path in p.values})
+    values = {path: np.array([p.values.get(path, np.nan) for p in points], dtype=object
+                             if any(isinstance(p.values.get(path), str) for p in points)
+                             else float) for path in swept}
+    results.save_arrays(out / "steps.npz", steps=steps, optimal=optimal,
+                        labels=np.array([p.label for p in points]),
+                        groups=np.array([p.group for p in points]),
+                        **{f"value:{path}": v.astype(str) if v.dtype == object else v
+                           for path, v in values.items()})
+    rows = results.summary_rows(records, steps, optimal, [_cap(p) for p in points])
+    results.write_summary(out / "summary.csv", rows)
+    plots.write_all(out, records, steps, rows)
+    run_s = timing["run_s"]
+    results.write_json(out / "manifest.json", {
+        "name": cfg.name, "seed": cfg.seed, "trials": cfg.trials, "episodes": cfg.episodes,
+        "points": len(points), "gridjax": gridjax.__version__, "jax": jax.__version__,
+        "numpy": np.__version__, "python": platform.python_version(),
+        "machine": f"{platform.machine()}, {jax.devices()[0].device_kind}",
+        "wall_s": round(timing["wall_s"], 3), "compile_s": round(timing["compile_s"], 3),
+        "run_s": round(run_s, 3), "agent_steps": timing["agent_steps"],
+        "useful_steps_per_s": round(timing["agent_steps"] / run_s, 1) if run_s else None,
+        "lane_utilisation": round(timing["agent_steps"] / timing["lane_steps"], 4)
+        if timing["lane_steps"] else None,
+        "finished": time.strftime("%Y-%m-%dT%H:%M:%S%z")})

@@ -1,0 +1,67 @@
+"""The pool of lanes: a trial's result depends only on its job, never on the lane count,
+the pool's size or the narrowing of the batch; lanes take new jobs; progress is reported
+from inside the compiled program."""
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from gridjax import agents, maps, pool
+from gridjax.env import EnvParams
+
+AGENT = agents.make("qlambda", epsilon=0.1)
+EPISODES = 3
+PARAMS = EnvParams(max_steps=60)
+
+
+def jobs(n: int, seed: int = 0) -> pool.Jobs:
+    """n jobs on 8x8 maps, with parameters that differ from job to job."""
+    keys = jax.random.split(jax.random.key(seed), n)
+    grids = jax.jit(jax.vmap(lambda k: maps.random_map(k, 8, 8, 0.2)))(keys)
+    alpha = jnp.linspace(0.1, 0.9, n)
+    agent_params = AGENT.params.replace(alpha=alpha, lam=jnp.full(n, 0.5),
+                                        gamma=jnp.full(n, 0.9), epsilon=jnp.full(n, 0.1),
+                                        mu=jnp.full(n, 1.0))
+    env_params = jax.tree_util.tree_map(lambda x: jnp.broadcast_to(x, (n,)), PARAMS)
+    return pool.Jobs(jax.random.split(jax.random.key(seed + 1), n), agent_params,
+                     env_params, grids)
+
+
+def take(jobs_, index):
+    return jax.tree_util.tree_map(lambda x: x[index], jobs_)
+
+
+def test_a_trial_gives_the_same_steps_alone_in_a_pool_of_ten_thousand_and_on_other_lanes():
+    """Also: padding rows are not run, and lanes are counted."""
+    many = jobs(10_000)
+    reports = []
+    with pool.reporting(lambda done, steps: reports.append((done, steps))):
+        big = pool.run_pool(many, AGENT, EPISODES, 8, 8, dynamic=False, lanes=64,
+                            narrowest=8, report=True)
+    steps = np.asarray(big.steps)
+    assert (steps >= 1).all() and (steps <= 61).all()
+    assert int(big.useful_steps) == steps.sum()
+    chosen = np.array([4321, 0, 17, 9999])
+    few = take(many, chosen)
+    run_few = lambda n_jobs: pool.run_pool(few, AGENT, EPISODES, 8, 8, n_jobs=n_jobs,
+                                          dynamic=False, lanes=3, narrowest=2)
+    four = run_few(4)  # 3 lanes over 4 jobs: a lane takes a second job, then narrows
+    np.testing.assert_array_equal(np.asarray(four.steps), steps[chosen])
+    alone = run_few(1)  # the other rows are padding, never run
+    np.testing.assert_array_equal(np.asarray(alone.steps)[0], steps[4321])
+    assert (np.asarray(alone.steps)[1:] == 0).all()
+    assert int(alone.useful_steps) == steps[4321].sum()
+    # Lane-steps computed: at least the useful ones, at most 3 per step of the longest job.
+    assert steps[chosen].sum() <= float(four.lane_steps) <= 3 * steps[chosen].sum()
+    # Progress came from inside the loop, in order, and counts finished trials.
+    assert len(reports) >= 2
+    done = [d for d, _ in reports]
+    assert done == sorted(done) and 0 < done[-1] <= 10_000
+    assert [s for _, s in reports] == sorted(s for _, s in reports)
+
+
+def test_lane_widths():
+    assert pool.lane_widths(128, 1000, 16) == (128, 16)
+    assert pool.lane_widths(128, 40, 16) == (40, 16)
+    assert pool.lane_widths(128, 40) == (40,)
+    assert pool.lane_widths(128, 10, 16) == (10,)

@@ -1,0 +1,202 @@
+"""The sweep engine end to end: the README's main job, its results directory, show, plot,
+validate, resume after SIGKILL, atomic writes and bad input."""
+
+import csv
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from gridjax import cli, metrics, results, sweep, thesis
+
+ROOT = Path(__file__).parents[1]
+TINY = """
+name = "tiny"
+seed = 3
+trials = 12
+episodes = 4
+thesis = "Table 6.1"
+
+[env]
+size = 8
+max_steps = 60
+maps = "per_trial"
+
+[agent]
+name = "qlambda"
+
+[[vary]]
+param = "agent.alpha"
+values = [0.1, 0.7]
+keep = "best"
+
+[[vary]]
+param = "agent.epsilon"
+values = [0.05, 0.3]
+keep = 0.05
+"""
+
+
+@pytest.fixture(scope="module")
+def quick(tmp_path_factory):
+    """The README's main job, ``gridjax sweep sweeps/quick.toml``, into a temporary
+    directory, with its progress output."""
+    out = tmp_path_factory.mktemp("quick") / "quick"
+    log = tmp_path_factory.mktemp("log") / "stderr.txt"
+    with open(log, "w") as stream:
+        progress = cli._Progress(quiet=False, stream=stream)
+        sweep.run(sweep.load_config(ROOT / "sweeps/quick.toml"), out, on_progress=progress)
+    return out, log.read_text()
+
+
+def test_quick_sweep_writes_every_file(quick):
+    out, log = quick
+    for name in ("config.json", "steps.npz", "summary.csv", "manifest.json"):
+        assert (out / name).stat().st_size > 0
+    assert sorted(p.name for p in (out / "plots").glob("*.png")) == [
+        "curves_group0.png", "curves_group1.png", "group0_agent_alpha.png",
+        "group1_agent_epsilon.png"]
+    res = results.load(out)
+    assert res.steps.shape == (4, 16, 40) and res.optimal.shape == (4, 16)
+    assert (res.steps >= 1).all() and (res.optimal >= 1).all()
+    manifest = res.manifest
+    assert manifest["agent_steps"] == res.steps.sum() and manifest["useful_steps_per_s"] > 0
+    assert 0 < manifest["lane_utilisation"] <= 1 and manifest["compile_s"] > 0
+    assert manifest["jax"] and manifest["gridjax"]
+    assert "64/64 trials" in log.splitlines()[-1]  # not a terminal: log lines
+
+
+def test_summary_holds_the_metrics_of_the_steps(quick):
+    out, _ = quick
+    res = results.load(out)
+    for row, steps, optimal in zip(res.summary, res.steps, res.optimal):
+        expected = metrics.summarise(steps, optimal, cap=501)
+        assert float(row["average_time"]) == pytest.approx(expected["average_time"], 1e-5)
+        assert float(row["best_performance"]) == pytest.approx(expected["best_performance"],
+                                                                1e-5)
+        assert int(row["episodes_to_best"]) == expected["episodes_to_best"]
+        assert float(row["average_time_ci_low"]) == pytest.approx(
+            expected["average_time_ci"][0], 1e-5)
+        assert float(row["capped_share"]) == pytest.approx(expected["capped_share"], 1e-5)
+
+
+def test_the_best_alpha_is_kept_for_the_next_group(quick):
+    res = results.load(quick[0])
+    first = res.summary[:2]
+    best = min(first, key=lambda row: float(row["average_time"]))["agent.alpha"]
+    assert {row["agent.alpha"] for row in res.summary[2:]} == {best}
+    # Trials of a group share their maps (per_trial), each group its own set.
+    assert (res.optimal[0] == res.optimal[1]).all() and (res.optimal[2] == res.optimal[3]).all()
+
+
+def test_show_plot_and_validate(quick, capsys):
+    out, _ = quick
+    assert cli.main(["show", str(out)]) == 0
+    table = capsys.readouterr().out
+    assert "avg time [95% CI]" in table and len(table.splitlines()) == 2 + 4
+    for png in (out / "plots").glob("*.png"):
+        png.unlink()
+    assert cli.main(["plot", str(out)]) == 0
+    assert len(list((out / "plots").glob("*.png"))) == 4
+    assert cli.main(["validate", str(ROOT / "sweeps/quick.toml"), "--trials", "3"]) == 0
+    assert "4 points x 3 trials x 40 episodes" in capsys.readouterr().out
+
+
+def test_a_sweep_killed_mid_run_resumes_to_the_same_results(quick, tmp_path):
+    """Killed with SIGKILL after its first chunk, run again, on 4 lanes rather than the
+    fixture's 128: the same results as the uninterrupted run."""
+    broken = tmp_path / "broken"
+    # Four lanes: chunks of at most 32 jobs, one per group of 2 points x 16 trials; the
+    # second group's chunk is run only after the first is written.
+    args = [sys.executable, "-m", "gridjax.cli", "sweep", str(ROOT / "sweeps/quick.toml"),
+            "--lanes", "4", "--quiet", "--out", str(broken)]
+    victim = subprocess.Popen(args, stderr=subprocess.PIPE, text=True)
+    deadline = time.monotonic() + 600
+    while not list((broken / "chunks").glob("*.npz")) and time.monotonic() < deadline:
+        time.sleep(0.02)
+    victim.send_signal(signal.SIGKILL)
+    victim.wait()
+    assert len(list((broken / "chunks").glob("*.npz"))) == 1
+    assert not (broken / "manifest.json").exists()
+    with pytest.raises(ValueError, match="unfinished"):
+        results.load(broken)
+    again = subprocess.run(args, capture_output=True, text=True, timeout=600)
+    assert again.returncode == 0, again.stderr
+    whole, resumed = results.load(quick[0]), results.load(broken)
+    np.testing.assert_array_equal(whole.steps, resumed.steps)
+    np.testing.assert_array_equal(whole.optimal, resumed.optimal)
+    assert whole.summary == resumed.summary
+
+
+def test_a_results_directory_of_another_config_is_refused(tmp_path):
+    config = tmp_path / "tiny.toml"
+    config.write_text(TINY)
+    out = tmp_path / "out"
+    sweep._claim(out, sweep.load_config(config))
+    other = sweep.load_config(config).replace(trials=5)
+    with pytest.raises(ValueError, match="holds a sweep with another config"):
+        sweep.run(other, out)
+    (tmp_path / "stuff").mkdir()
+    (tmp_path / "stuff" / "notes.txt").write_text("mine")
+    with pytest.raises(ValueError, match="exists and is not a results directory"):
+        sweep.run(other, tmp_path / "stuff")
+
+
+def test_a_density_that_leaves_no_path_is_named_before_running(tmp_path, capsys):
+    config = tmp_path / "dense.toml"
+    config.write_text(TINY.replace("size = 8", "size = 8\ndensity = 0.9\nmax_attempts = 3"))
+    assert cli.main(["sweep", str(config), "--out", str(tmp_path / "o"), "--quiet"]) == 2
+    assert "env.density: 0.9 leaves no path from start to goal in 3 attempts" in (
+        capsys.readouterr().err)
+
+
+def test_bad_config_on_the_command_line(tmp_path, capsys):
+    config = tmp_path / "bad.toml"
+    config.write_text(TINY.replace("values = [0.1, 0.7]", "values = [0.1, 1.7]"))
+    assert cli.main(["validate", str(config)]) == 2
+    assert "vary[0].values: 1.7 is outside [0, 1]" in capsys.readouterr().err
+    assert cli.main(["sweep", str(config), "--quiet"]) == 2
+
+
+def test_writes_are_atomic(tmp_path, monkeypatch):
+    target = tmp_path / "summary.csv"
+    results.write_atomic(target, "old\n")
+
+    def crash(source, destination):
+        raise OSError("disk full")
+
+    monkeypatch.setattr(os, "replace", crash)
+    with pytest.raises(OSError):
+        results.write_atomic(target, "new\n")
+    assert target.read_text() == "old\n" and os.listdir(tmp_path) == ["summary.csv"]
+
+
+def test_thesis_rows_go_beside_points_with_the_same_parameters():
+    table = thesis.TABLES["Table 6.1"]
+    getter = lambda row: (lambda path: row[path])
+    # All fifteen points: row by row (the α group's best row reappears in the λ group).
+    assert thesis.beside("Table 6.1", [getter(r) for r in table]) == table
+    # Fewer points: the first row that agrees; none for parameters the thesis never ran.
+    other = dict(table[9], lam=0.6)
+    assert thesis.beside("Table 6.1", [getter(table[9]), getter(other)]) == [table[3], None]
+    assert thesis.TABLES["Table 6.2"][0]["average_time"] == table[0]["average_time"]
+
+
+def test_summary_rows_of_hand_made_steps(tmp_path):
+    points = [{"index": 0, "group": 0, "label": "a", "values": {"agent.alpha": 0.5}},
+              {"index": 1, "group": 0, "label": "a", "values": {"agent.alpha": 0.9}}]
+    steps = np.array([[[10, 6, 4, 4], [20, 8, 6, 2]], [[5, 5, 5, 5], [5, 5, 5, 20]]])
+    rows = results.summary_rows(points, steps, np.array([[3, 2], [4, 4]]), [20, 20])
+    results.write_summary(tmp_path / "s.csv", rows)
+    with open(tmp_path / "s.csv") as file:
+        read = list(csv.DictReader(file))
+    assert read[0]["average_time"] == "7.5" and read[0]["best_performance"] == "3"
+    assert read[0]["episodes_to_best"] == "4" and read[1]["capped_share"] == "0.125"
+    assert read[1]["agent.alpha"] == "0.9" and read[1]["trials"] == "2"
+    assert json.loads(json.dumps(rows))  # plain values
