@@ -23,6 +23,7 @@ maps = "per_trial"         # see MAP_MODES
 name = "qlambda"
 variant = "thesis"
 alpha = 0.7                # parameters and options of gridjax.agents.make
+env = {}                   # optional: this agent's own env values (FQ's +5/+1/-1000)
 
 [grid]                     # every combination of these lists (optional)
 "agent.alpha" = [0.1, 0.5, 0.9]
@@ -95,13 +96,12 @@ class Point:
 
     @property
     def signature(self) -> tuple:
-        """What makes a compiled program: the agent's kind and options, sizes, trace
-        capacities (rounded up to a power of two), generator and whether maps change."""
+        """What makes a compiled program: the agent's kind and options, the map size and
+        generator, and whether maps change. (Trace sizes follow γλ; a program sizes its
+        traces for the largest γλ among its points.)"""
         agent = self.make_agent()
-        capacities = tuple(1 << (c - 1).bit_length() for c in agent.capacities)
-        return (agent.name, agent.variant, agent.options, capacities, self.size,
-                self.env["generator"], self.env["max_attempts"],
-                self.env["dynamic_period"] > 0)
+        return (agent.name, agent.variant, agent.options, self.size, self.env["generator"],
+                self.env["max_attempts"], self.env["dynamic_period"] > 0)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -149,8 +149,8 @@ class Config:
         return [{"param": None, "values": None, "keep": None}]
 
     def replace(self, **top) -> Config:
-        """The config with top-level keys replaced (``trials``, ``episodes``, ``seed``),
-        checked again."""
+        """The config with top-level keys replaced (``name``, ``trials``, ``episodes``,
+        ``seed``; None leaves a key as it is), checked again."""
         raw = copy.deepcopy(self.raw)
         raw.update({key: value for key, value in top.items() if value is not None})
         return from_dict(raw)
@@ -189,8 +189,9 @@ def _set_path(table: dict, path: list[str], value):
 
 
 def _apply(agent_table: dict, env: dict, values: dict) -> tuple[dict, dict]:
-    agent = copy.deepcopy({k: v for k, v in agent_table.items() if k != "label"})
-    env = dict(env)
+    """A point's agent and env tables: the agent's own ``env`` overrides, then ``values``."""
+    agent = copy.deepcopy({k: v for k, v in agent_table.items() if k not in ("label", "env")})
+    env = dict(env, **agent_table.get("env", {}))
     for path, value in values.items():
         head, *rest = path.split(".")
         _set_path(agent if head == "agent" else env, rest, value)
@@ -238,6 +239,9 @@ def from_dict(raw: dict) -> Config:
         _check_type(where, table, dict)
         if "name" not in table:
             raise ValueError(f"{where}.name: missing; one of {agents.AGENTS}")
+        if "env" in table:
+            _check_type(f"{where}.env", table["env"], dict)
+            _check_env(table["env"], f"{where}.env")
     labels = [table.get("label", f"{table['name']}-{table.get('variant', 'thesis')}")
               for table in tables]
     if len(set(labels)) < len(labels):
@@ -261,10 +265,10 @@ def _check_type(path: str, value, kind) -> None:
                          f"{value!r}")
 
 
-def _check_env(env: dict) -> None:
+def _check_env(env: dict, where: str = "env") -> None:
     for key, value in env.items():
         if key not in ENV_DEFAULTS:
-            raise ValueError(f"env.{key}: unknown key; keys are {tuple(ENV_DEFAULTS)}")
+            raise ValueError(f"{where}.{key}: unknown key; keys are {tuple(ENV_DEFAULTS)}")
     full = dict(ENV_DEFAULTS, **env)
     if full["maps"] not in MAP_MODES:
         raise ValueError(f"env.maps: {full['maps']!r} is not one of {tuple(MAP_MODES)}")

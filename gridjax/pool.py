@@ -135,6 +135,7 @@ class _Program:
         target = jnp.where(chosen < width, job, pool.steps.shape[0])
         pool = pool._replace(steps=pool.steps.at[target].set(lanes.steps, mode="drop"))
         if self.keep_final:
+            lanes = jax.vmap(self.trial.finish)(lanes)
             pool = pool._replace(final=_put(pool.final, target, (lanes.agent, lanes.env)))
         return pool
 

@@ -6,7 +6,9 @@ a group, points that share a compiled program (:attr:`config.Point.signature`) r
 pool of (point, trial) jobs, cut into chunks of at most ``chunk_jobs`` jobs. Each finished
 chunk is saved at once, so a sweep stopped at any moment and run again redoes at most the
 chunks that were running, and ends with the same results: a trial's result depends only on
-its point, its index and the seed.
+its point, its index and the seed (and, through the trace size, on the largest γλ among the
+points of its group and kind: sparse traces are exact to float resolution whatever their
+size, so this changes values by rounding at most).
 """
 
 from __future__ import annotations
@@ -69,7 +71,8 @@ class _Program:
     def __init__(self, points: list[configs.Point], cfg: configs.Config, options: dict):
         self.points, self.cfg, self.options = points, cfg, options
         made = [p.make_agent() for p in points]
-        capacities = points[0].signature[3]
+        capacities = tuple(1 << (max(c) - 1).bit_length()
+                           for c in zip(*(a.capacities for a in made)))
         self.agent = Agent(made[0].name, made[0].variant, None, made[0].options, capacities)
         self.agent_params = _stack([a.params for a in made])
         self.env_params = _stack([p.env_params() for p in points])
@@ -111,7 +114,7 @@ class _Program:
         it (0 when already compiled)."""
         height, width = self.points[0].size
         env = self.points[0].env
-        key = (self.points[0].signature, self.cfg.episodes, rows)
+        key = (self.points[0].signature, self.agent.capacities, self.cfg.episodes, rows)
         if key in cache:
             return cache[key], 0.0
         narrowest = (self.options["narrowest"] if rows * self.cfg.episodes >= NARROW_FROM

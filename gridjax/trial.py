@@ -10,7 +10,7 @@ from typing import NamedTuple
 import jax
 import jax.numpy as jnp
 
-from gridjax import features, maps
+from gridjax import features, maps, rng
 from gridjax.agents import Agent
 from gridjax.env import EnvParams, EnvState, GridWorld
 
@@ -26,7 +26,7 @@ class TrialResult(NamedTuple):
 
 
 class Lane(NamedTuple):
-    """A trial in progress: its key, steps taken, episodes finished, steps per episode, the
+    """A trial in progress: its key (a :mod:`gridjax.rng` hash key), steps taken, episodes finished, steps per episode, the
     states, whether it waits for its next episode, and its parameters
     (``env_params.max_steps`` is the cap as the agent counts it)."""
     key: jax.Array
@@ -60,7 +60,7 @@ class Trial:
         _, env_state = self.env.reset(k_reset, env_params, grid)
         state = self.learner.start_episode(k_first, self.learner.init(env_state),
                                            agent_params, env_state)
-        return Lane(k_loop, jnp.int32(0), jnp.int32(0), jnp.zeros(self.n_episodes, jnp.int32),
+        return Lane(rng.hash_key(k_loop), jnp.int32(0), jnp.int32(0), jnp.zeros(self.n_episodes, jnp.int32),
                     env_state, state, jnp.asarray(False), agent_params, env_params)
 
     def running(self, lane: Lane):
@@ -74,23 +74,28 @@ class Trial:
 
     def step(self, lane: Lane) -> Lane:
         """StepEnv and StepAgent, then the goal and cap tests (A.3). A lane whose episode
-        ended waits for :meth:`next_episode`; one whose trial ended, or that waits, idles."""
-        learner, params = self.learner, lane.agent_params
+        ended waits for :meth:`next_episode`; one whose trial ended, or that waits, idles:
+        its state is kept element by element, never by copying its tables. The last
+        episode's end-of-episode learning is left to :meth:`finish`."""
+        active = self.running(lane) & ~lane.waiting
         k_step = jax.random.fold_in(lane.key, 2 * lane.t)
         _, env_state, reward, _, truncated = self.env.step_env(
-            lane.env, learner.action(lane.agent), lane.env_params)
-        state = learner.step(k_step, lane.agent, params, env_state, reward, lane.env_params)
-        done = self._ended(env_state) | truncated
-        last = lane.episode + 1 == self.n_episodes
-        state = jax.lax.cond(done & last, lambda s: learner.end_episode(s, params),
-                             lambda s: s, state)
-        stepped = lane._replace(
-            t=lane.t + 1, episode=lane.episode + done, env=env_state, agent=state,
+            lane.env, self.learner.action(lane.agent), lane.env_params)
+        state = self.learner.step(k_step, lane.agent, lane.agent_params, env_state, reward,
+                                  lane.env_params, active)
+        done = active & (self._ended(env_state) | truncated)
+        keep = lambda new, old: jnp.where(active, new, old)
+        env = lane.env.replace(position=keep(env_state.position, lane.env.position),
+                               time=keep(env_state.time, lane.env.time))
+        return lane._replace(
+            t=lane.t + active, episode=lane.episode + done, env=env, agent=state,
             steps=lane.steps.at[lane.episode].set(
-                jnp.where(done, env_state.time, lane.steps[lane.episode])),
-            waiting=done & ~last)
-        active = self.running(lane) & ~lane.waiting
-        return jax.tree_util.tree_map(lambda a, b: jnp.where(active, a, b), stepped, lane)
+                jnp.where(done, env_state.time, lane.steps[lane.episode]), mode="drop"),
+            waiting=lane.waiting | (done & (lane.episode + 1 < self.n_episodes)))
+
+    def finish(self, lane: Lane) -> Lane:
+        """The last episode's end-of-episode learning."""
+        return lane._replace(agent=self.learner.end_episode(lane.agent, lane.agent_params))
 
     def next_episode(self, lane: Lane) -> Lane:
         """End-of-episode learning, then StartTrial (A.2.5) for the next episode."""

@@ -46,6 +46,17 @@ def test_a_grid_is_every_combination_for_every_agent():
     assert {p.env["density"] for p in points} == {0.1, 0.2, 0.3}
 
 
+def test_an_agent_may_bring_its_own_rewards():
+    cfg = config.from_dict(with_(agent=None, agents=[
+        {"name": "qlambda"},
+        {"name": "forgetting", "env": {"step_penalty": 1.0, "goal_reward": -1000.0}}]))
+    ql, fq = cfg.points()
+    assert ql.env["goal_reward"] == 1000.0 and fq.env["goal_reward"] == -1000.0
+    assert "env" not in fq.agent and float(fq.env_params().step_penalty) == 1.0
+    with pytest.raises(ValueError, match=r"agents\[0\]\.env\.wind: unknown key"):
+        config.from_dict(with_(agent=None, agents=[{"name": "qlambda", "env": {"wind": 1}}]))
+
+
 def test_nested_parameters_of_the_hierarchical_agent():
     cfg = config.from_dict(with_(agent={"name": "hierarchical", "high": {"alpha": 0.3}},
                                  vary=[{"param": "agent.low.alpha", "values": [0.1, 0.9],
@@ -56,7 +67,7 @@ def test_nested_parameters_of_the_hierarchical_agent():
 
 def test_points_that_differ_only_in_traced_values_share_a_program():
     cfg = config.from_dict(with_(grid={"agent.alpha": [0.1, 0.9], "env.density": [0, 0.3],
-                                       "agent.epsilon": [0.0, 0.2]}))
+                                       "agent.epsilon": [0.0, 0.2], "agent.lam": [0.1, 0.9]}))
     assert len({p.signature for p in cfg.points()}) == 1
     cfg = config.from_dict(with_(grid={"env.size": [8, 9], "agent.variant": ["thesis",
                                                                           "described"]}))

@@ -3,12 +3,17 @@
 import pathlib
 import re
 
+from gridjax import sweep
 
-def test_readme_examples_run(capsys):
-    readme = (pathlib.Path(__file__).parents[1] / "README.md").read_text()
-    examples = re.findall(r"```python\n(.*?)```", readme, re.S)
-    assert len(examples) == 2
+
+def test_readme_examples_run(capsys, monkeypatch, tmp_path):
+    root = pathlib.Path(__file__).parents[1]
+    examples = re.findall(r"```python\n(.*?)```", (root / "README.md").read_text(), re.S)
+    assert len(examples) >= 3
+    monkeypatch.chdir(root)  # the examples read sweeps/ from the checkout
+    monkeypatch.setattr(sweep, "RESULTS_ROOT", tmp_path)  # and write results elsewhere
     for example in examples:
         exec(compile(example, "README.md", "exec"), {})
     out = capsys.readouterr().out
     assert "optimal distance:" in out and "average_time" in out
+    assert (tmp_path / "quick-small" / "summary.csv").exists()

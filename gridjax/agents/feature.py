@@ -39,9 +39,9 @@ class FeatureAgent:
                                 action=0 if self.first_action_north else None)
 
     def step(self, key, state: Table, params: QParams, env_state: EnvState, reward,
-             env_params: EnvParams) -> Table:
+             env_params: EnvParams, active=True) -> Table:
         feature = feature_of(env_state, features.CENTRED, self.feature_size)
-        return self.table.learn(key, state, params, feature, reward)
+        return self.table.learn(key, state, params, feature, reward, active)
 
     def end_episode(self, state: Table, params: QParams) -> Table:
         return state

@@ -99,16 +99,16 @@ class HierarchicalAgent:
                        position=env_state.position, action=action)
 
     def step(self, key, state: HQState, params: HQParams, env_state: EnvState, reward,
-             env_params: EnvParams) -> HQState:
-        """StepAgent's HQ branch (A.2.10)."""
+             env_params: EnvParams, active=True) -> HQState:
+        """StepAgent's HQ branch (A.2.10); with ``active`` false the state comes back
+        unchanged."""
         k_high, k_low = jax.random.split(key)
         block, old_block = self._block(env_state.position), state.high.state
         moved_block = block != old_block
         reward = jnp.where(moved_block & (block == self._block(env_state.goal)),
                            env_params.goal_reward, reward)
-        learned = self.high.learn(k_high, state.high, params.high, block, reward)
-        high = jax.tree_util.tree_map(lambda a, b: jnp.where(moved_block, a, b), learned,
-                                      state.high)
+        high = self.high.learn(k_high, state.high, params.high, block, reward,
+                               active & moved_block)
         direction = jnp.where(moved_block, high.action, state.direction)
         if self.bonus_after_high_update:
             bonus = jnp.zeros_like(reward)
@@ -124,9 +124,11 @@ class HierarchicalAgent:
                                    jnp.where(bonus > 0, BETTER_BLOCK_REWARD, STEP_REWARD))
         feature = feature_of(env_state, direction, self.feature_size)
         low = self.low.learn(k_low, state.low, params.low, feature,
-                             jnp.asarray(low_reward, reward.dtype))
-        return HQState(high=high, low=low, direction=direction,
-                       position=env_state.position, action=self._turn(low.action, direction))
+                             jnp.asarray(low_reward, reward.dtype), active)
+        keep = lambda new, old: jnp.where(active, new, old)
+        return HQState(high=high, low=low, direction=keep(direction, state.direction),
+                       position=keep(env_state.position, state.position),
+                       action=keep(self._turn(low.action, direction), state.action))
 
     def end_episode(self, state: HQState, params: HQParams) -> HQState:
         return state

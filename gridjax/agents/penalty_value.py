@@ -86,14 +86,16 @@ class PenaltyValueAgent:
                              action=self._act(state.values, env_state))
 
     def step(self, key, state: PVState, params: PVParams, env_state: EnvState, reward,
-             env_params: EnvParams) -> PVState:
-        """Eq. 4.1, then Eq. 4.2 from the new cell."""
+             env_params: EnvParams, active=True) -> PVState:
+        """Eq. 4.1, then Eq. 4.2 from the new cell; with ``active`` false the state comes
+        back unchanged."""
         s, s_next = self._cell(state.position), self._cell(env_state.position)
-        values = state.values.at[s].set(
-            (1 - params.alpha) * state.values[s]
-            + params.alpha * (reward + params.gamma * state.values[s_next]))
-        return PVState(values=values, position=env_state.position,
-                       action=self._act(values, env_state))
+        learned = ((1 - params.alpha) * state.values[s]
+                   + params.alpha * (reward + params.gamma * state.values[s_next]))
+        values = state.values.at[s].set(jnp.where(active, learned, state.values[s]))
+        keep = lambda new, old: jnp.where(active, new, old)
+        return PVState(values=values, position=keep(env_state.position, state.position),
+                       action=keep(self._act(values, env_state), state.action))
 
     def end_episode(self, state: PVState, params: PVParams) -> PVState:
         """Eq. 4.3."""

@@ -29,8 +29,8 @@ class CellAgent:
         return self.table.begin(key, state, params, self._cell(env_state))
 
     def step(self, key, state: Table, params: QParams, env_state: EnvState, reward,
-             env_params: EnvParams) -> Table:
-        return self.table.learn(key, state, params, self._cell(env_state), reward)
+             env_params: EnvParams, active=True) -> Table:
+        return self.table.learn(key, state, params, self._cell(env_state), reward, active)
 
     def end_episode(self, state: Table, params: QParams) -> Table:
         return state

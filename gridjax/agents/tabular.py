@@ -114,9 +114,11 @@ class TabularQ:
         return table.replace(q=q, forget=forget, trace=trace, state=state,
                              action=jnp.asarray(action, jnp.int32))
 
-    def learn(self, key, table: Table, params: QParams, new_state, reward) -> Table:
+    def learn(self, key, table: Table, params: QParams, new_state, reward,
+              active=True) -> Table:
         """StepAgent (A.2.10): learn from the step to ``new_state`` and choose the next
-        action."""
+        action. With ``active`` false (traced) the table comes back unchanged, at the cost
+        of the trace's few entries rather than a copy of Q (Q gains 0·e)."""
         new_state = jnp.asarray(new_state, jnp.int32)
         row = self.row(table, new_state)
         new_action = self.choose(key, row, params.epsilon)
@@ -125,11 +127,16 @@ class TabularQ:
         entry = table.state * NUM_ACTIONS + table.action
         delta = reward + params.gamma * row[best] - table.q[entry]
         trace = traces.visit(table.trace, entry)
-        forget = table.forget.at[entry].set(1) if self.forgetting else table.forget
-        q = traces.add_to(table.q, trace, params.alpha * delta)
+        forget = table.forget
+        if self.forgetting:
+            forget = forget.at[entry].set(jnp.where(active, 1, forget[entry]))
+        q = traces.add_to(table.q, trace, jnp.where(active, params.alpha * delta, 0))
         trace = traces.decay_or_clear(trace, new_action == best, params.gamma * params.lam)
-        return table.replace(q=q, trace=trace, forget=forget, state=new_state,
-                             action=new_action)
+        keep = lambda new, old: jax.tree_util.tree_map(
+            lambda a, b: jnp.where(active, a, b), new, old)
+        return table.replace(q=q, forget=forget, trace=keep(trace, table.trace),
+                             state=keep(new_state, table.state),
+                             action=keep(new_action, table.action))
 
     def values(self, table: Table) -> jax.Array:
         """Q as float[states, 4]."""
