@@ -58,8 +58,8 @@ def parse(map_like) -> np.ndarray:
         bad = np.argwhere(~np.isin(grid, (EMPTY, OBSTACLE, GOAL, START)))
         if len(bad):
             row, col = bad[0]
-            raise ValueError(f"map: code {grid[row, col].item()!r} at row {row}, column {col} is not "
-                             f"one of 0 (empty), 1 (obstacle), 2 (goal), 3 (start)")
+            raise ValueError(f"map: code {grid[row, col].item()!r} at row {row}, column {col} "
+                             f"is not one of 0 (empty), 1 (obstacle), 2 (goal), 3 (start)")
         grid = grid.astype(np.int8)
     if grid.shape[0] < 2 or grid.shape[1] < 2:
         raise ValueError(f"map: must be at least 2x2, got {grid.shape[0]}x{grid.shape[1]}")

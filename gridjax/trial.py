@@ -26,9 +26,9 @@ class TrialResult(NamedTuple):
 
 
 class Lane(NamedTuple):
-    """A trial in progress: its key (a :mod:`gridjax.rng` hash key), steps taken, episodes finished, steps per episode, the
-    states, whether it waits for its next episode, and its parameters
-    (``env_params.max_steps`` is the cap as the agent counts it)."""
+    """A trial in progress: its key (a :mod:`gridjax.rng` hash key), steps taken, episodes
+    finished, steps per episode, the states, whether it waits for its next episode, and its
+    parameters (``env_params.max_steps`` is the cap as the agent counts it)."""
     key: jax.Array
     t: jax.Array
     episode: jax.Array
@@ -60,8 +60,9 @@ class Trial:
         _, env_state = self.env.reset(k_reset, env_params, grid)
         state = self.learner.start_episode(k_first, self.learner.init(env_state),
                                            agent_params, env_state)
-        return Lane(rng.hash_key(k_loop), jnp.int32(0), jnp.int32(0), jnp.zeros(self.n_episodes, jnp.int32),
-                    env_state, state, jnp.asarray(False), agent_params, env_params)
+        return Lane(rng.hash_key(k_loop), jnp.int32(0), jnp.int32(0),
+                    jnp.zeros(self.n_episodes, jnp.int32), env_state, state,
+                    jnp.asarray(False), agent_params, env_params)
 
     def running(self, lane: Lane):
         return lane.episode < self.n_episodes
