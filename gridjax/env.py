@@ -2,8 +2,15 @@
 gymnax's shape: ``obs, state = env.reset(key, params)`` and
 ``obs, state, reward, terminated, truncated, info = env.step(key, state, action, params)``.
 
-- Observation: the agent's position, ``int32[2]`` (row, column). Agents derive their own
-  features from it and from ``state.grid`` (see :mod:`gridjax.features`).
+- Observation, chosen by the static ``observation`` argument:
+  ``"position"`` (the default), the agent's cell, ``int32[2]`` (row, column): the thesis's
+  agents derive their own features from it and from ``state.grid``;
+  ``"patch"``, the ``patch_size`` × ``patch_size`` obstacle patch centred on the agent that
+  the feature-based agent perceives (§4.2, :func:`gridjax.features.patch`), ``float32[F, F]``,
+  1 for an obstacle or a cell outside the map;
+  ``"onehot"``, the whole grid, ``float32[H, W, 3]``, channels obstacle, goal, agent.
+  ``observation_space(params)`` and ``action_space(params)`` describe them
+  (:mod:`gridjax.spaces`), as gymnax's environments do.
 - Action: ``int32`` scalar, 0 North (row − 1), 1 East (column + 1), 2 South, 3 West. Any
   other value is "no move" (the listing's DecodeAction), which costs the step penalty.
 - Reward: ``obstacle_penalty`` for a move into an obstacle or off the grid (the agent stays),
@@ -25,14 +32,10 @@ from __future__ import annotations
 import chex
 import jax
 import jax.numpy as jnp
-import numpy as np
 
-from gridjax import maps
+from gridjax import features, maps, spaces
+from gridjax.maps import MOVES, NUM_ACTIONS
 from gridjax.validation import check_range, concrete
-
-NUM_ACTIONS = 4
-MOVES = np.array([[-1, 0], [0, 1], [1, 0], [0, -1]], dtype=np.int32)
-"""Row and column change of each action: North, East, South, West (DecodeAction, A.2.9)."""
 
 
 @chex.dataclass(frozen=True)
@@ -100,51 +103,101 @@ def _distinct_cells(key, height: int, width: int):
     return as_cell(start), as_cell(goal)
 
 
+def may_be_dynamic(params: EnvParams) -> bool:
+    """Whether ``params`` may ask for a dynamic trial: its ``dynamic_period`` is traced or
+    above 0 somewhere. A gridworld built with ``dynamic=False`` needs this to be false."""
+    period = concrete(params.dynamic_period)
+    return period is None or bool((period > 0).any())
+
+
+OBSERVATIONS = ("position", "patch", "onehot")
+"""What an observation holds (see the module's docstring)."""
+
+
 class GridWorld:
     """A ``height`` × ``width`` gridworld; the sizes, the map generator (``"blob"``, the
-    thesis's, or ``"iid"``) and the attempt bound are static, everything else is traced.
+    thesis's, or ``"iid"``), the attempt bound and the observation (one of
+    ``OBSERVATIONS``, with ``patch_size``) are static, everything else is traced.
 
     A dynamic trial's start and goal are drawn distinct: in the listing a trial whose start
     equals its goal never finds a map and runs for ever, so its results hold no such trial.
     ``dynamic=False`` promises that ``dynamic_period`` is 0: episode starts then never redraw
-    the map, and a compiled program holds no map generator for them.
+    the map, ``reset`` draws only a static one, and a compiled program holds no map
+    generator for the dynamic case.
     """
 
     num_actions = NUM_ACTIONS
 
     def __init__(self, height: int, width: int, generator: str = "blob",
-                 max_attempts: int = maps.DEFAULT_MAX_ATTEMPTS, dynamic: bool = True):
+                 max_attempts: int = maps.DEFAULT_MAX_ATTEMPTS, dynamic: bool = True,
+                 observation: str = "position", patch_size: int = 3):
         if height < 2 or width < 2:
             raise ValueError(f"size: a gridworld must be at least 2x2, got {height}x{width}")
         if generator not in maps.GENERATORS:
             raise ValueError(f"generator: {generator!r} is not one of {maps.GENERATORS}")
+        if observation not in OBSERVATIONS:
+            raise ValueError(f"observation: {observation!r} is not one of {OBSERVATIONS}")
+        if (isinstance(patch_size, bool) or not isinstance(patch_size, int) or patch_size < 1
+                or patch_size % 2 == 0):
+            raise ValueError(f"patch_size: {patch_size!r} is not an odd integer >= 1")
         self.height, self.width = height, width
         self.generator, self.max_attempts = generator, max_attempts
         self.dynamic = dynamic
+        self.observation, self.patch_size = observation, patch_size
 
     @property
     def default_params(self) -> EnvParams:
         return EnvParams()
+
+    def action_space(self, params: EnvParams | None = None) -> spaces.Discrete:
+        """The four moves, 0 North, 1 East, 2 South, 3 West."""
+        return spaces.Discrete(NUM_ACTIONS)
+
+    def observation_space(self, params: EnvParams | None = None) -> spaces.Box:
+        """The observations of this gridworld's ``observation`` mode."""
+        if self.observation == "position":
+            return spaces.Box(0, [self.height - 1, self.width - 1], (2,), jnp.int32)
+        if self.observation == "patch":
+            return spaces.Box(0, 1, (self.patch_size, self.patch_size), jnp.float32)
+        return spaces.Box(0, 1, (self.height, self.width, 3), jnp.float32)
+
+    def observe(self, state: EnvState) -> jax.Array:
+        """The observation of ``state`` in this gridworld's ``observation`` mode."""
+        if self.observation == "position":
+            return state.position
+        if self.observation == "patch":
+            return features.patch(state.grid, state.position, features.CENTRED,
+                                  self.patch_size).astype(jnp.float32)
+        rows, cols = jnp.indices((self.height, self.width))
+        agent = (rows == state.position[0]) & (cols == state.position[1])
+        return jnp.stack([state.grid == maps.OBSTACLE, state.grid == maps.GOAL, agent],
+                         axis=-1).astype(jnp.float32)
 
     def _sample(self, key, params: EnvParams, start, goal, active) -> maps.MapSample:
         return maps.sample_map(key, self.height, self.width, params.density, start, goal,
                                generator=self.generator, max_attempts=self.max_attempts,
                                active=active)
 
-    def reset(self, key, params: EnvParams, grid=None):
+    def reset(self, key, params: EnvParams | None = None, grid=None):
         """Start a trial (InitEnvironment, A.2.1, then the first StartTrial) and return
         ``(obs, state)``. On ``grid`` when given (a dynamic trial keeps its goal and the
         start cell drawn here), else on a fresh random map: for a static trial one drawn as
         RandomMap(Size, Density) draws it, start and goal included; for a dynamic one with a
-        start and goal drawn first, as InitEnvironment does."""
+        start and goal drawn first, as InitEnvironment does. ``params`` defaults to
+        :attr:`default_params`."""
+        params = self.default_params if params is None else params
         k_map, k_cells, k_start, k_episode = jax.random.split(key, 4)
         dynamic = jnp.asarray(params.dynamic_period) > 0
         if grid is None:
-            start, goal = _distinct_cells(k_cells, self.height, self.width)
-            static_map = self._sample(k_map, params, None, None, ~dynamic)
-            dynamic_map = self._sample(k_map, params, start, goal, dynamic)
-            grid = jnp.where(dynamic, dynamic_map.grid, static_map.grid)
-            failures = jnp.where(dynamic, ~dynamic_map.found, ~static_map.found)
+            static_map = self._sample(k_map, params, None, None,
+                                      ~dynamic if self.dynamic else True)
+            grid, found = static_map.grid, static_map.found
+            if self.dynamic:
+                start, goal = _distinct_cells(k_cells, self.height, self.width)
+                dynamic_map = self._sample(k_map, params, start, goal, dynamic)
+                grid = jnp.where(dynamic, dynamic_map.grid, grid)
+                found = jnp.where(dynamic, dynamic_map.found, found)
+            failures = ~found
             maps.check_found(~failures, params.density, self.height, self.width,
                              self.max_attempts)
         else:
@@ -161,7 +214,7 @@ class GridWorld:
                          goal=maps.goal_position(grid), time=jnp.int32(0),
                          episode=jnp.int32(0), map_failures=failures.astype(jnp.int32))
         state = self.start_episode(k_episode, state, params)
-        return state.position, state
+        return self.observe(state), state
 
     def start_episode(self, key, state: EnvState, params: EnvParams, active=True) -> EnvState:
         """StartTrial (A.2.5): count the episode, redraw a dynamic map when its period has
@@ -202,16 +255,18 @@ class GridWorld:
         state = state.replace(position=position, time=time)
         terminated = state.grid[position[0], position[1]] == maps.GOAL
         truncated = ~terminated & (time >= params.max_steps)
-        return position, state, reward, terminated, truncated
+        return self.observe(state), state, reward, terminated, truncated
 
-    def step(self, key, state: EnvState, action, params: EnvParams):
+    def step(self, key, state: EnvState, action, params: EnvParams | None = None):
         """One step, then, if the episode ended, the next episode's start (auto-reset).
 
         Returns ``(obs, state, reward, terminated, truncated, info)``; when the episode
         ended, ``obs`` and ``state`` are the new episode's and ``info["final_observation"]``
-        is the position the step reached (always that position, ended or not).
+        is the observation the step reached (always that one, ended or not). ``params``
+        defaults to :attr:`default_params`.
         """
+        params = self.default_params if params is None else params
         final_obs, state, reward, terminated, truncated = self.step_env(state, action, params)
         state = self.start_episode(key, state, params, active=terminated | truncated)
-        return state.position, state, reward, terminated, truncated, {
+        return self.observe(state), state, reward, terminated, truncated, {
             "final_observation": final_obs}

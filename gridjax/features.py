@@ -14,7 +14,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from gridjax import maps
-from gridjax.env import MOVES
+from gridjax.maps import MOVES
 
 CENTRED = -1
 """The direction of a patch centred on the agent (GetArea's Direction 0)."""

@@ -24,6 +24,10 @@ OBSTACLE = 1
 GOAL = 2
 START = 3
 
+NUM_ACTIONS = 4
+MOVES = np.array([[-1, 0], [0, 1], [1, 0], [0, -1]], dtype=np.int32)
+"""Row and column change of each action: North, East, South, West (DecodeAction, A.2.9)."""
+
 GENERATORS = ("blob", "iid")
 """Random map generators: the thesis's blob generator (A.2.2) and iid obstacles."""
 
