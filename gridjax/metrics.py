@@ -17,9 +17,19 @@ import numpy as np
 Z_95 = 1.959963984540054
 
 
+def confidence_interval(samples, axis: int = 0) -> tuple[np.ndarray, np.ndarray]:
+    """The 95 % confidence interval of the mean over ``axis`` (normal approximation,
+    samples independent): ``(low, high)``, NaN with a single sample."""
+    samples = np.asarray(samples, dtype=float)
+    n = samples.shape[axis]
+    mean = samples.mean(axis=axis)
+    half = Z_95 * samples.std(axis=axis, ddof=1) / np.sqrt(n) if n > 1 else np.nan
+    return mean - half, mean + half
+
+
 def _interval(per_trial: np.ndarray) -> tuple[float, float]:
-    half = Z_95 * per_trial.std(ddof=1) / np.sqrt(len(per_trial)) if len(per_trial) > 1 else np.nan
-    return float(per_trial.mean() - half), float(per_trial.mean() + half)
+    low, high = confidence_interval(per_trial)
+    return float(low), float(high)
 
 
 def summarise(steps, optimal, cap: int | None = None) -> dict:
