@@ -23,7 +23,7 @@ import dataclasses
 
 import jax
 
-from gridjax import features
+from gridjax import features, maps
 from gridjax.agents import traces
 from gridjax.agents.feature import FeatureAgent
 from gridjax.agents.hierarchical import HierarchicalAgent, HQParams
@@ -84,6 +84,14 @@ class Agent:
     @property
     def reduction(self) -> int:
         return self.option("reduction")
+
+    def episode_over(self, env_state) -> jax.Array:
+        """Whether this agent's episode is over at ``env_state`` (A.3's goal test): on the
+        goal cell, or with ``termination="goal_block"`` in the goal's block."""
+        if self.termination == "goal_cell":
+            return env_state.grid[env_state.position[0], env_state.position[1]] == maps.GOAL
+        block = lambda cell: features.reduce_state(cell, self.reduction)
+        return (block(env_state.position) == block(env_state.goal)).all()
 
     def learner(self, height: int, width: int):
         """The agent's pure functions for a ``height`` × ``width`` map: ``init``,

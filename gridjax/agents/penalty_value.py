@@ -59,14 +59,14 @@ class PenaltyValueAgent:
     def _cell(self, position):
         return position[0] * self.width + position[1]
 
-    def _act(self, values, env_state: EnvState) -> jax.Array:
-        """Eq. 4.2."""
-        targets = env_state.position + jnp.asarray(MOVES)
+    def greedy_action(self, values, grid, position) -> jax.Array:
+        """Eq. 4.2: the action from ``position`` on ``grid`` given V (``values``, by cell)."""
+        targets = position + jnp.asarray(MOVES)
         inside = ((targets >= 0) & (targets < jnp.array([self.height, self.width]))).all(1)
         rows = jnp.clip(targets[:, 0], 0, self.height - 1)
         cols = jnp.clip(targets[:, 1], 0, self.width - 1)
-        blocked = ~inside | (env_state.grid[rows, cols] == maps.OBSTACLE)
-        reached = jnp.where(blocked, self._cell(env_state.position), rows * self.width + cols)
+        blocked = ~inside | (grid[rows, cols] == maps.OBSTACLE)
+        reached = jnp.where(blocked, self._cell(position), rows * self.width + cols)
         return jnp.argmin(OBSTACLE_SCALE * blocked + values[reached]).astype(jnp.int32)
 
     def init(self, env_state: EnvState) -> PVState:
@@ -83,7 +83,8 @@ class PenaltyValueAgent:
     def start_episode(self, key, state: PVState, params: PVParams,
                       env_state: EnvState) -> PVState:
         return state.replace(position=env_state.position,
-                             action=self._act(state.values, env_state))
+                             action=self.greedy_action(state.values, env_state.grid,
+                                                          env_state.position))
 
     def step(self, key, state: PVState, params: PVParams, env_state: EnvState, reward,
              env_params: EnvParams) -> PVState:
@@ -93,7 +94,7 @@ class PenaltyValueAgent:
             (1 - params.alpha) * state.values[s]
             + params.alpha * (reward + params.gamma * state.values[s_next]))
         return PVState(values=values, position=env_state.position,
-                       action=self._act(values, env_state))
+                       action=self.greedy_action(values, env_state.grid, env_state.position))
 
     def end_episode(self, state: PVState, params: PVParams) -> PVState:
         """Eq. 4.3."""
