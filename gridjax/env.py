@@ -122,8 +122,7 @@ class GridWorld:
     A dynamic trial's start and goal are drawn distinct: in the listing a trial whose start
     equals its goal never finds a map and runs for ever, so its results hold no such trial.
     ``dynamic=False`` promises that ``dynamic_period`` is 0: episode starts then never redraw
-    the map, ``reset`` draws only a static one, and a compiled program holds no map
-    generator for the dynamic case.
+    the map, and a compiled program holds no map generator for them.
     """
 
     num_actions = NUM_ACTIONS
@@ -189,15 +188,11 @@ class GridWorld:
         k_map, k_cells, k_start, k_episode = jax.random.split(key, 4)
         dynamic = jnp.asarray(params.dynamic_period) > 0
         if grid is None:
-            static_map = self._sample(k_map, params, None, None,
-                                      ~dynamic if self.dynamic else True)
-            grid, found = static_map.grid, static_map.found
-            if self.dynamic:
-                start, goal = _distinct_cells(k_cells, self.height, self.width)
-                dynamic_map = self._sample(k_map, params, start, goal, dynamic)
-                grid = jnp.where(dynamic, dynamic_map.grid, grid)
-                found = jnp.where(dynamic, dynamic_map.found, found)
-            failures = ~found
+            start, goal = _distinct_cells(k_cells, self.height, self.width)
+            static_map = self._sample(k_map, params, None, None, ~dynamic)
+            dynamic_map = self._sample(k_map, params, start, goal, dynamic)
+            grid = jnp.where(dynamic, dynamic_map.grid, static_map.grid)
+            failures = jnp.where(dynamic, ~dynamic_map.found, ~static_map.found)
             maps.check_found(~failures, params.density, self.height, self.width,
                              self.max_attempts)
         else:
