@@ -22,6 +22,7 @@ import jax.numpy as jnp
 import matplotlib.pyplot as plt
 import numpy as np
 from matplotlib.animation import FuncAnimation
+from matplotlib.patches import Rectangle
 
 from gridjax import maps, metrics
 from gridjax.maps import MOVES, NUM_ACTIONS
@@ -97,7 +98,8 @@ def show_map(grid, position=None, *, ax=None, title: str | None = None):
     grid = _check_grid(grid)
     ax = _axes(ax, grid.shape)
     ax.imshow(np.asarray(map_rgb(grid, position)), interpolation="nearest")
-    ax.set_axis_off()
+    ax.set_xticks([])
+    ax.set_yticks([])
     if title is not None:
         ax.set_title(title)
     return ax
@@ -123,7 +125,7 @@ def value_map(values, actions=None, grid=None, *, ax=None, cmap: str = "viridis"
     map, or of the reduced grid of the hierarchical agent's high level), and, when given,
     ``actions`` int[h, w], the greedy action of each cell, as arrows (0 North, 1 East,
     2 South, 3 West; any other value draws none). With ``grid`` (a map of the same shape),
-    obstacles are drawn black and neither they nor the goal get an arrow.
+    obstacles are drawn black, the goal is framed green, and neither gets an arrow.
     :func:`gridjax.agents.policy.greedy_map` gives an agent's values and actions.
     Returns the axes."""
     values = np.asarray(values, dtype=float)
@@ -154,7 +156,13 @@ def value_map(values, actions=None, grid=None, *, ax=None, cmap: str = "viridis"
         rows, cols = np.nonzero(moving)
         move = MOVES[actions[rows, cols]] * 0.6
         ax.quiver(cols, rows, move[:, 1], move[:, 0], angles="xy", scale_units="xy",
-                  scale=1, pivot="middle", color="white", edgecolor="black", linewidth=0.5)
+                  scale=1, pivot="middle", units="xy", width=0.08, headwidth=3.5,
+                  headlength=3.5, headaxislength=3, color="white", edgecolor="black",
+                  linewidth=0.5)
+    if grid is not None:
+        row, col = np.argwhere(grid == maps.GOAL)[0]
+        ax.add_patch(Rectangle((col - 0.5, row - 0.5), 1, 1, fill=False,
+                               edgecolor=PALETTE[maps.GOAL] / 255, linewidth=2))
     ax.set_xticks([])
     ax.set_yticks([])
     if title is not None:
@@ -173,7 +181,8 @@ def animate(grid, positions, *, interval: int = 200, ax=None,
     own_figure = ax is None
     ax = _axes(ax, grid.shape)
     image = ax.imshow(frames[0], interpolation="nearest")
-    ax.set_axis_off()
+    ax.set_xticks([])
+    ax.set_yticks([])
     prefix = f"{title}: " if title else ""
 
     def draw(t):
@@ -197,7 +206,8 @@ def learning_curve(steps, *, labels=None, ax=None, log: bool = False,
     ``steps``: int[trials, episodes] for one curve, int[points, trials, episodes] for one per
     point (a sweep's results), or a result with a ``steps`` field of either shape (a
     :class:`gridjax.TrialResult`); its ``optimal`` distances, when it has them, are drawn as
-    dashed lines. ``labels``: one per curve. ``log``: a logarithmic step axis.
+    dashed lines. ``labels``: one per curve. ``log``: a logarithmic step axis, the band
+    then cut off at the least count seen.
     Returns the axes."""
     optimal = getattr(steps, "optimal", None)
     steps = np.asarray(getattr(steps, "steps", steps), dtype=float)
@@ -216,6 +226,8 @@ def learning_curve(steps, *, labels=None, ax=None, log: bool = False,
         label = labels[i] if labels is not None else None
         (line,) = ax.plot(episodes, curve.mean(axis=0), label=label)
         low, high = metrics.confidence_interval(curve, axis=0)
+        if log:  # the normal approximation can reach below any count seen
+            low = np.maximum(low, curve.min())
         ax.fill_between(episodes, low, high, color=line.get_color(), alpha=0.25, linewidth=0)
         if optimal is not None:
             ax.axhline(optimal[i], color=line.get_color(), linestyle="--", linewidth=1)

@@ -101,6 +101,8 @@ def test_value_map_draws_values_obstacles_and_arrows():
     # No arrow on the obstacle, on the goal or for action 7: three arrows.
     np.testing.assert_array_equal(quiver.get_offsets(), [[0, 0], [1, 0], [0, 1]])
     np.testing.assert_allclose(np.c_[quiver.U, quiver.V], [[0.6, 0], [0, 0.6], [0, -0.6]])
+    (frame,) = ax.patches  # the goal, framed
+    assert frame.get_xy() == (1.5, 0.5) and frame.get_width() == frame.get_height() == 1
     # North, in data coordinates row - 1, points up on the screen.
     top, bottom = (ax.transData.transform(p)[1] for p in [(0, 0.7), (0, 1.3)])
     assert top > bottom
@@ -165,3 +167,6 @@ def test_learning_curve_draws_the_mean_and_its_confidence_band():
     ax = render.learning_curve(np.stack([steps, steps + 100]), labels=["a", "b"], log=True)
     assert len(ax.lines) == 2 and ax.get_yscale() == "log"
     assert [t.get_text() for t in ax.get_legend().get_texts()] == ["a", "b"]
+    # On a log axis a band reaching below zero stops at the least count seen.
+    ax = render.learning_curve(np.array([[1, 5], [100, 5]]), log=True)
+    assert ax.collections[0].get_paths()[0].vertices[:, 1].min() == 1
