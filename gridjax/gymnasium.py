@@ -39,7 +39,7 @@ RENDER_MODES = ("human", "rgb_array")
 
 @functools.lru_cache(maxsize=None)
 def _compiled(height: int, width: int, generator: str, dynamic: bool, observation: str,
-              patch_size: int, scale: int):
+              patch_size: int):
     """The jitted functions of one kind of gridworld, unbatched and vmapped."""
     env = GridWorld(height, width, generator=generator, dynamic=dynamic,
                     observation=observation, patch_size=patch_size)
@@ -54,17 +54,21 @@ def _compiled(height: int, width: int, generator: str, dynamic: bool, observatio
         state = env.start_episode(key, state, params)
         return env.observe(state), state
 
-    frame = functools.partial(render.map_rgb, scale=scale)
     one = dict(new_trial=new_trial, new_random_trial=new_random_trial,
-               next_episode=next_episode, step=env.step_env,
-               frame=lambda state: frame(state.grid, state.position))
+               next_episode=next_episode, step=env.step_env)
     batch = dict(new_trial=jax.vmap(new_trial, in_axes=(0, None, 0)),
                  new_random_trial=jax.vmap(new_random_trial, in_axes=(0, None)),
                  next_episode=jax.vmap(next_episode, in_axes=(0, 0, None)),
-                 step=jax.vmap(env.step, in_axes=(0, 0, 0, None)),
-                 frame=jax.vmap(one["frame"]))
+                 step=jax.vmap(env.step, in_axes=(0, 0, 0, None)))
     jitted = lambda functions: {name: jax.jit(f) for name, f in functions.items()}
     return env, jitted(one), jitted(batch)
+
+
+@functools.lru_cache(maxsize=None)
+def _frames(scale: int):
+    """The jitted picture of a state (:func:`gridjax.render.map_rgb`), and of a batch."""
+    frame = lambda state: render.map_rgb(state.grid, state.position, scale=scale)
+    return jax.jit(frame), jax.jit(jax.vmap(frame))
 
 
 def _gymnasium_space(space) -> gymnasium.spaces.Space:
@@ -102,8 +106,8 @@ class _Trials:
         self.params = EnvParams(**params)
         self.render_mode = render_mode
         self.jax_env, self._one, self._batch = _compiled(
-            height, width, generator, may_be_dynamic(self.params), observation, patch_size,
-            render_scale)
+            height, width, generator, may_be_dynamic(self.params), observation, patch_size)
+        self._frame, self._batch_frame = _frames(render_scale)
         self._grid = None if grid is None else self._check_grid(grid)
         self._key = None
         self._state = None
@@ -204,7 +208,7 @@ class GridWorldEnv(_Trials, gymnasium.Env):
         uint8[H·scale, W·scale, 3]; ``"human"``: the same in a matplotlib figure."""
         if self.render_mode is None or self._state is None:
             return None
-        frame = np.array(self._one["frame"](self._state))
+        frame = np.array(self._frame(self._state))
         if self.render_mode == "rgb_array":
             return frame
         if self._figure is None:
@@ -294,7 +298,7 @@ class GridWorldVectorEnv(_Trials, VectorEnv):
     def render(self):
         if self.render_mode is None or self._state is None:
             return None
-        return tuple(np.array(self._batch["frame"](self._state)))
+        return tuple(np.array(self._batch_frame(self._state)))
 
 
 if ENV_ID not in gymnasium.registry:

@@ -134,13 +134,13 @@ def test_the_vector_environment_steps_a_batch_and_resets_in_the_same_step():
 
 
 def test_the_vector_environment_draws_a_map_per_environment():
-    envs = gridjax.gymnasium.GridWorldVectorEnv(3, 8, 8, density=0.2,
-                                                render_mode="rgb_array", render_scale=2)
+    envs = gridjax.gymnasium.GridWorldVectorEnv(16, 8, 8, density=0.2,
+                                                render_mode="rgb_array")
     obs, _ = envs.reset(seed=0)
-    assert obs.shape == (3, 2) and envs.observation_space.contains(obs)
+    assert obs.shape == (16, 2) and envs.observation_space.contains(obs)
     grids = np.asarray(envs._state.grid)
-    assert len({g.tobytes() for g in grids}) == 3
+    assert len({g.tobytes() for g in grids}) == 16
     frames = envs.render()
-    assert len(frames) == 3 and frames[0].shape == (16, 16, 3)
+    assert len(frames) == 16 and frames[0].shape == (128, 128, 3)  # 16 pixels per cell
     for frame, grid in zip(frames, grids):
-        np.testing.assert_array_equal(frame[::2, ::2][grid == maps.OBSTACLE], 0)
+        np.testing.assert_array_equal(frame[::16, ::16][grid == maps.OBSTACLE], 0)
