@@ -69,6 +69,13 @@ def test_observation_modes_on_a_given_map():
     obs, _, reward, *_, info = jax.jit(ENVS["onehot"].step)(key, state, 1, params)
     assert np.argwhere(np.asarray(obs[..., 2])).tolist() == [[0, 1]] and float(reward) == -1
     np.testing.assert_array_equal(info["final_observation"], obs)
+    # Vmapped over cells: the patch at the bottom-right corner (3, 4) sees the obstacle at
+    # (2, 4) above it and the border below and to the right.
+    cells = jnp.array([[0, 0], [3, 4]])
+    patches = jax.vmap(ENVS["patch"].observe)(jax.vmap(lambda p: state.replace(position=p))(
+        cells))
+    np.testing.assert_array_equal(patches[0], patch)
+    np.testing.assert_array_equal(patches[1], [[0, 1, 1], [0, 0, 1], [1, 1, 1]])
     for mode, env in ENVS.items():
         assert bool(env.observation_space(params).contains(OBSERVE[mode](state)))
         assert not env.observation_space(params).contains(OBSERVE[mode](state) + 5)

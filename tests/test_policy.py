@@ -125,9 +125,23 @@ def test_a_recorded_episode_follows_the_greedy_path(still_agent):
     np.testing.assert_array_equal(episode.agent.q, state.q)  # α = 0: nothing learnt
 
 
-def test_a_recorded_episode_stops_at_max_steps(still_agent):
+def test_recorded_episodes_vmap_and_stop_at_max_steps(still_agent):
     agent, state = still_agent
     stuck = state.replace(q=jnp.zeros_like(state.q))  # all ties: North, into the border
-    episode = play_episode(jax.random.key(2), agent, stuck, STATE, PARAMS, max_steps=8)
-    assert int(episode.length) == 8 and (np.asarray(episode.positions) == 0).all()
-    assert (np.asarray(episode.rewards) == -5).all()
+    states = jax.tree_util.tree_map(lambda *x: jnp.stack(x), state, stuck)
+    play = lambda key, agent_state: play_episode(key, agent, agent_state, STATE, PARAMS,
+                                                 max_steps=8)
+    episodes = jax.vmap(play)(jax.random.split(jax.random.key(2), 2), states)
+    assert episodes.length.tolist() == [4, 8]
+    assert (np.asarray(episodes.positions[1]) == 0).all()
+    assert (np.asarray(episodes.rewards[1]) == -5).all()
+    np.testing.assert_array_equal(episodes.positions[0, 4], [2, 2])
+
+
+def test_greedy_maps_vmap_over_learner_states():
+    agent = agents.make("qlambda")
+    states = jax.tree_util.tree_map(lambda *x: jnp.stack(x), with_q(agent, {(4, 2): 1.0}),
+                                    with_q(agent, {(4, 3): 1.0}))
+    values, actions = jax.vmap(policy.greedy_map, in_axes=(None, 0, None))(agent, states,
+                                                                            MAP)
+    assert actions[:, 1, 1].tolist() == [2, 3] and values[:, 1, 1].tolist() == [1.0, 1.0]
