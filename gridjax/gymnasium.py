@@ -82,8 +82,8 @@ def _numpy(tree):
 
 
 class _Trials:
-    """What the single and the vector environment share: parameters, spaces, the choice
-    between a new trial and the next episode, and the checking of reset options."""
+    """What the single and the vector environment share: parameters, compiled functions,
+    the checking of maps and of reset options, and the trial's key."""
 
     metadata = {"render_modes": list(RENDER_MODES), "render_fps": 8}
 
@@ -138,11 +138,21 @@ class _Trials:
         new_map = options.get("new_map", False)
         if not isinstance(new_map, (bool, np.bool_)):
             raise ValueError(f"new_map: {new_map!r} is not a bool")
+        params, grid = self.params, self._grid  # both checked before either is kept
         if "density" in options:
-            self.params = self.params.replace(density=options["density"])  # checks [0, 1]
+            params = params.replace(density=options["density"])  # checks [0, 1]
         if "grid" in options:
-            self._grid = self._check_grid(options["grid"])
+            grid = self._check_grid(options["grid"])
+        self.params, self._grid = params, grid
         return bool(new_map) or "density" in options or "grid" in options
+
+    def _starts_trial(self, seed, options) -> bool:
+        """For ``reset``, after ``super().reset(seed=seed)``: apply ``options``, draw the
+        key afresh from a seed; whether a new trial starts."""
+        new_trial = self._trial_options(options) or seed is not None or self._state is None
+        if self._key is None or seed is not None:
+            self._key = jax.random.key(self.np_random.integers(2 ** 32))
+        return new_trial
 
     def _next_key(self) -> jax.Array:
         self._key, key = jax.random.split(self._key)
@@ -175,9 +185,7 @@ class GridWorldEnv(_Trials, gymnasium.Env):
 
     def reset(self, *, seed: int | None = None, options: dict | None = None):
         super().reset(seed=seed)
-        new_trial = self._trial_options(options) or seed is not None or self._state is None
-        if self._key is None or seed is not None:
-            self._key = jax.random.key(self.np_random.integers(2 ** 32))
+        new_trial = self._starts_trial(seed, options)
         if new_trial:
             if self._grid is None:
                 obs, self._state = self._one["new_random_trial"](self._next_key(), self.params)
@@ -266,9 +274,7 @@ class GridWorldVectorEnv(_Trials, VectorEnv):
 
     def reset(self, *, seed: int | None = None, options: dict | None = None):
         super().reset(seed=seed)
-        new_trial = self._trial_options(options) or seed is not None or self._state is None
-        if self._key is None or seed is not None:
-            self._key = jax.random.key(self.np_random.integers(2 ** 32))
+        new_trial = self._starts_trial(seed, options)
         if new_trial and self._grid is None:
             obs, self._state = self._batch["new_random_trial"](self._keys(), self.params)
         elif new_trial:

@@ -42,16 +42,12 @@ CELL_INCHES = 0.3
 def _check_grid(grid) -> jax.Array:
     """A map as an array, refusing anything but [height, width]; a concrete map is also
     checked by :func:`maps.parse` (which accepts text)."""
-    if isinstance(grid, str) or not isinstance(grid, jax.core.Tracer):
-        shape = np.shape(grid) if not isinstance(grid, str) else None
-        if shape is not None and len(shape) != 2:
-            raise ValueError(f"grid: expected a map of shape [height, width], got shape "
-                             f"{shape}")
+    if isinstance(grid, str):
         return jnp.asarray(maps.parse(grid))
-    if grid.ndim != 2:
+    if np.ndim(grid) != 2:
         raise ValueError(f"grid: expected a map of shape [height, width], got shape "
-                         f"{grid.shape}")
-    return grid
+                         f"{np.shape(grid)}")
+    return grid if isinstance(grid, jax.core.Tracer) else jnp.asarray(maps.parse(grid))
 
 
 def _check_positions(positions, shape: tuple[int, int]) -> np.ndarray:

@@ -91,12 +91,13 @@ def test_steps_and_rewards_on_a_given_map():
     ({"new_map": "yes"}, r"new_map: 'yes' is not a bool"),
     ({"start": (0, 0)}, r"options: unknown key 'start'; the options are \('new_map', "
                         r"'density', 'grid'\)"),
-    ({"grid": "S.\n.G"}, r"grid: shape 2x2 does not fit this 8x8 gridworld"),
+    ({"density": 0.3, "grid": "S.\n.G"}, r"grid: shape 2x2 does not fit this 8x8 gridworld"),
 ])
-def test_bad_reset_options_are_named(options, message):
+def test_bad_reset_options_are_named_and_change_nothing(options, message):
     env = gridjax.gymnasium.GridWorldEnv(grid=MAP)
     with pytest.raises(ValueError, match=message):
         env.reset(seed=0, options=options)
+    assert env.params.density == 0.2
 
 
 def test_bad_construction_and_actions_are_named():
