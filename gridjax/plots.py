@@ -1,6 +1,7 @@
 """A sweep's plots (matplotlib, written as PNG): the learning curve of every point with its
-95 % band, and for each group the average time to completion against the swept parameter,
-one line per agent, as the thesis's figures plot it (§6.1)."""
+95 % band (:func:`gridjax.render.learning_curve`), and for each group the average time to
+completion against the swept parameter, one line per agent, as the thesis's figures plot it
+(§6.1)."""
 
 from __future__ import annotations
 
@@ -13,24 +14,7 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
-from gridjax import metrics, results  # noqa: E402
-
-
-def learning_curves(ax, steps: np.ndarray, labels: list[str]):
-    """Mean steps per episode over trials, with a 95 % band, one line per point;
-    ``steps[point, trial, episode]``."""
-    episodes = np.arange(1, steps.shape[-1] + 1)
-    for point_steps, label in zip(steps, labels):
-        mean = point_steps.mean(axis=0)
-        half = (metrics.Z_95 * point_steps.std(axis=0, ddof=1) / np.sqrt(len(point_steps))
-                if len(point_steps) > 1 else np.zeros_like(mean))
-        (line,) = ax.plot(episodes, mean, label=label, lw=1)
-        ax.fill_between(episodes, mean - half, mean + half, color=line.get_color(), alpha=0.2)
-    ax.set_xlabel("episode")
-    ax.set_ylabel("steps to goal (mean over trials)")
-    ax.set_yscale("log")
-    ax.legend(fontsize="small")
-    return ax
+from gridjax import render, results  # noqa: E402
 
 
 def metric_against(ax, rows: list[dict], param: str, metric: str = "average_time"):
@@ -73,7 +57,8 @@ def write_all(out, points: list[dict], steps: np.ndarray, rows: list[dict]) -> l
     for group in sorted({p["group"] for p in points}):
         index = [p["index"] for p in points if p["group"] == group]
         figure, ax = plt.subplots(figsize=(7, 4.5))
-        learning_curves(ax, steps[index], [_label(points[i]) for i in index])
+        render.learning_curve(steps[index], labels=[_label(points[i]) for i in index],
+                              ax=ax, log=True)
         ax.set_title(f"group {group}: learning curves")
         written.append(out / f"curves_group{group}.png")
         save(figure, written[-1])

@@ -17,11 +17,10 @@ from typing import Callable, NamedTuple
 
 import jax
 import jax.numpy as jnp
-import numpy as np
 
 from gridjax import maps
 from gridjax.agents import Agent
-from gridjax.env import EnvParams
+from gridjax.env import EnvParams, may_be_dynamic
 from gridjax.trial import Lane, Trial, TrialResult
 from gridjax.validation import concrete
 
@@ -287,11 +286,6 @@ def _as_grid(grid):
     return jnp.asarray(grid, jnp.int8)
 
 
-def _may_be_dynamic(env_params: EnvParams) -> bool:
-    period = concrete(env_params.dynamic_period)
-    return period is None or bool(np.any(period > 0))
-
-
 _optimal_distances = jax.jit(jax.vmap(maps.optimal_distance))
 
 
@@ -311,7 +305,7 @@ def run_trials(keys, grids, agent: Agent, env_params: EnvParams, n_episodes: int
     jobs = Jobs(keys, _broadcast(agent.params, n), _broadcast(env_params, n),
                 grid=jnp.broadcast_to(grids, (n,) + grids.shape[-2:]))
     result = run_pool(jobs, agent, n_episodes, *grids.shape[-2:],
-                      dynamic=_may_be_dynamic(env_params), lanes=lanes, keep_final=True)
+                      dynamic=may_be_dynamic(env_params), lanes=lanes, keep_final=True)
     return TrialResult(result.steps, _optimal_distances(jobs.grid), result.agent, result.env)
 
 

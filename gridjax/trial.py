@@ -10,7 +10,7 @@ from typing import NamedTuple
 import jax
 import jax.numpy as jnp
 
-from gridjax import features, maps, rng
+from gridjax import maps, rng
 from gridjax.agents import Agent
 from gridjax.env import EnvParams, EnvState, GridWorld
 
@@ -67,12 +67,6 @@ class Trial:
     def running(self, lane: Lane):
         return lane.episode < self.n_episodes
 
-    def _ended(self, env_state: EnvState):
-        if self.agent.termination == "goal_cell":
-            return env_state.grid[env_state.position[0], env_state.position[1]] == maps.GOAL
-        block = lambda cell: features.reduce_state(cell, self.agent.reduction)
-        return (block(env_state.position) == block(env_state.goal)).all()
-
     def step(self, lane: Lane) -> Lane:
         """StepEnv and StepAgent, then the goal and cap tests (A.3). A lane whose episode
         ended waits for :meth:`next_episode`; one whose trial ended, or that waits, idles:
@@ -84,7 +78,7 @@ class Trial:
             lane.env, self.learner.action(lane.agent), lane.env_params)
         state = self.learner.step(k_step, lane.agent, lane.agent_params, env_state, reward,
                                   lane.env_params, active)
-        done = active & (self._ended(env_state) | truncated)
+        done = active & (self.agent.episode_over(env_state) | truncated)
         keep = lambda new, old: jnp.where(active, new, old)
         env = lane.env.replace(position=keep(env_state.position, lane.env.position),
                                time=keep(env_state.time, lane.env.time))
