@@ -238,6 +238,8 @@ class GridWorld:
             failures = failures + (redraw & ~sample.found)
         new = state.replace(grid=grid, position=_choose_start(k_start, grid),
                             time=jnp.int32(0), episode=episode, map_failures=failures)
+        if active is True:  # nothing to select: unchanged fields stay the same arrays
+            return new
         return jax.tree_util.tree_map(lambda a, b: jnp.where(active, a, b), new, state)
 
     def step_env(self, state: EnvState, action, params: EnvParams):

@@ -98,9 +98,16 @@ def _take(tree, index):
     return jax.tree_util.tree_map(lambda x: x[index], tree)
 
 
-def _put(tree, index, values):
-    """Scatter ``values`` into ``tree`` at ``index``; an index out of range is dropped."""
-    return jax.tree_util.tree_map(lambda x, y: x.at[index].set(y, mode="drop"), tree, values)
+def _put(tree, index, values, taken=None):
+    """Scatter ``values`` into ``tree`` at ``index``; an index out of range is dropped. A
+    leaf of ``values`` that is the very array of ``taken`` (what was taken at ``index``)
+    came back unchanged and is not written: a restart does not rewrite a lane's tables."""
+    taken = jax.tree_util.tree_leaves(taken) if taken is not None else None
+    leaves, treedef = jax.tree_util.tree_flatten(values)
+    old = jax.tree_util.tree_leaves(tree)
+    new = [x if taken is not None and y is taken[i] else x.at[index].set(y, mode="drop")
+           for i, (x, y) in enumerate(zip(old, leaves))]
+    return jax.tree_util.tree_unflatten(treedef, new)
 
 
 class _Program:
@@ -124,8 +131,9 @@ class _Program:
     def _restart_episodes(self, pool: _Pool) -> _Pool:
         (chosen,) = jnp.nonzero(pool.lanes.waiting, size=restart_slots(pool.job.shape[0]),
                                 fill_value=pool.job.shape[0])
-        restarted = jax.vmap(self.trial.next_episode)(_take(pool.lanes, chosen))
-        return pool._replace(lanes=_put(pool.lanes, chosen, restarted))
+        taken = _take(pool.lanes, chosen)
+        restarted = jax.vmap(self.trial.next_episode)(taken)
+        return pool._replace(lanes=_put(pool.lanes, chosen, restarted, taken))
 
     def _hand_in(self, pool: _Pool, chosen) -> _Pool:
         """Write the results of the lanes ``chosen`` (out of range: none) at their jobs."""
