@@ -112,9 +112,10 @@ def _put(tree, index, values, taken=None):
 
 class _Program:
     def __init__(self, agent: Agent, n_episodes: int, height: int, width: int, dynamic: bool,
-                 generator: str, max_attempts: int, keep_final: bool, report: bool):
+                 generator: str, max_attempts: int, keep_final: bool, report: bool,
+                 pooled: bool):
         self.trial = Trial(agent, n_episodes, height, width, dynamic, generator, max_attempts)
-        self.keep_final, self.report = keep_final, report
+        self.keep_final, self.report, self.pooled = keep_final, report, pooled
 
     def start(self, jobs: Jobs, job, active) -> Lane:
         """Lanes begun for ``job`` (int32[k]); those not ``active`` idle."""
@@ -192,11 +193,8 @@ class _Program:
         return (pool.job >= 0) & jax.vmap(self.trial.running)(pool.lanes)
 
     def run(self, jobs: Jobs, n_jobs, widths: tuple) -> PoolResult:
-        """With one lane per row and one width, no lane ever takes a second job: the loop
-        then holds no trial starts, and compiles faster."""
         n_rows = jobs.key.shape[0]
         lanes = widths[0]
-        self.pooled = widths != (n_rows,)
         job = jnp.where(jnp.arange(lanes) < n_jobs, jnp.arange(lanes), -1)
         first = self.start(jobs, job, job >= 0)
         final = None
@@ -236,8 +234,11 @@ class _Program:
 def _run(jobs: Jobs, n_jobs, agent_kind: Agent, n_episodes: int, height: int, width: int,
          dynamic: bool, generator: str, max_attempts: int, widths: tuple, keep_final: bool,
          report: bool) -> PoolResult:
+    # With one lane per row and one width no lane takes a second job: the loop then holds
+    # no trial starts, and compiles faster.
     program = _Program(agent_kind, n_episodes, height, width, dynamic, generator,
-                       max_attempts, keep_final, report)
+                       max_attempts, keep_final, report,
+                       pooled=widths != (jobs.key.shape[0],))
     return program.run(jobs, n_jobs, widths)
 
 

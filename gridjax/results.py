@@ -26,10 +26,9 @@ import numpy as np
 
 from gridjax import metrics
 
-SUMMARY_COLUMNS = (
-    "average_time", "average_time_ci_low", "average_time_ci_high", "best_performance",
-    "episodes_to_best", "trial_best_performance", "trial_episodes_to_best",
-    "optimal_distance", "capped_share")
+SUMMARY_COLUMNS = ("average_time", "best_performance", "episodes_to_best",
+                   "trial_best_performance", "trial_episodes_to_best", "optimal_distance",
+                   "capped_share")
 
 
 def write_atomic(path, data: bytes | str) -> None:

@@ -184,7 +184,7 @@ def run(cfg: configs.Config, out=None, *, on_progress: Callable | None = None,
     done, steps_done, cache = 0, 0, {}
     started, compile_s, run_s, lane_steps = time.perf_counter(), 0.0, 0.0, 0.0
     kept: dict = {}
-    chunk_results: dict[int, dict] = {}
+    chunk_results: list[dict] = []
     for group, entry in enumerate(cfg.groups):
         points = [p for p in cfg.points(kept) if p.group == group]
         for p_index, program in enumerate(_programs(points, cfg, options)):
@@ -220,7 +220,7 @@ def run(cfg: configs.Config, out=None, *, on_progress: Callable | None = None,
                              "lane_steps": np.float64(result.lane_steps),
                              "seconds": np.float64(seconds)}
                     results.save_arrays(path, **saved)
-                chunk_results[len(chunk_results)] = saved
+                chunk_results.append(saved)
                 done += len(chunk)
                 steps_done += int(saved["useful_steps"])
                 run_s += float(saved["seconds"])
@@ -228,11 +228,11 @@ def run(cfg: configs.Config, out=None, *, on_progress: Callable | None = None,
                 if on_progress:
                     on_progress(done, total, steps_done)
         if entry["keep"] == "best":
-            kept = _keep_best(kept, entry["param"], points, chunk_results, cfg)
+            kept = _keep_best(kept, entry["param"], points, chunk_results)
     points = cfg.points(kept)
     steps = np.zeros((len(points), cfg.trials, cfg.episodes), np.int32)
     optimal = np.zeros((len(points), cfg.trials), np.int32)
-    for saved in chunk_results.values():
+    for saved in chunk_results:
         steps[saved["point"], saved["trial"]] = saved["steps"]
         optimal[saved["point"], saved["trial"]] = saved["optimal"]
     _write(out, cfg, points, steps, optimal, dict(
@@ -241,10 +241,10 @@ def run(cfg: configs.Config, out=None, *, on_progress: Callable | None = None,
     return out
 
 
-def _keep_best(kept: dict, param: str, points, chunk_results: dict, cfg) -> dict:
+def _keep_best(kept: dict, param: str, points, chunk_results: list) -> dict:
     """For each agent, the value of ``param`` with the least average time to completion."""
     mean: dict[int, list] = {}
-    for saved in chunk_results.values():
+    for saved in chunk_results:
         for point, steps in zip(saved["point"], saved["steps"]):
             mean.setdefault(int(point), []).append(steps.mean())
     kept = {label: dict(values) for label, values in kept.items()}
