@@ -1,6 +1,7 @@
 """The ``gridjax`` command line. The only module that reads argv or prints for a person.
 
-    gridjax sweep CONFIG [--out DIR] [--trials N] [--episodes N] [--seed S] [--quiet]
+    gridjax sweep CONFIG [--out DIR] [--trials N] [--episodes N] [--seed S] [--workers N]
+                  [--quiet]
     gridjax show DIR          the summary as a table, beside the thesis's where it has one
     gridjax plot DIR          (re)draw the plots
     gridjax validate CONFIG   check a config without running it
@@ -98,7 +99,8 @@ def _sweep(args) -> int:
     for cfg in cfgs:
         progress = _Progress(args.quiet)
         try:
-            out = sweep.run(cfg, args.out, on_progress=progress, lanes=args.lanes)
+            out = sweep.run(cfg, args.out, on_progress=progress, lanes=args.lanes,
+                            workers=args.workers)
         finally:
             progress.close()
         manifest = json.loads((out / "manifest.json").read_text())
@@ -182,6 +184,8 @@ def build_parser() -> argparse.ArgumentParser:
     run.add_argument("config", nargs="+", help="sweep config files (TOML)")
     run.add_argument("--out", help="results directory (default results/<name>)")
     run.add_argument("--lanes", type=int, default=128, help="lanes per batch (default 128)")
+    run.add_argument("--workers", type=int, help="worker processes, one core each (default: "
+                                                 "one per core; 0: run in this process)")
     check = commands.add_parser("validate", help="check a sweep config without running it",
                                 description="Check a sweep config: keys, types, ranges.")
     check.add_argument("config")

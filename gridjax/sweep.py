@@ -5,7 +5,8 @@ Groups run in order (a ``keep = "best"`` group decides the value later groups us
 a group, points that share a compiled program (:attr:`config.Point.signature`) run as one
 pool of (point, trial) jobs, cut into chunks of at most ``chunk_jobs`` jobs. Each finished
 chunk is saved at once, so a sweep stopped at any moment and run again redoes at most the
-chunks that were running, and ends with the same results: a trial's result depends only on
+chunks that were running, and ends with the same results (whichever process ran which
+chunk: chunks run in worker processes, one core each): a trial's result depends only on
 its point, its index and the seed (and, through the trace size, on the largest γλ among the
 points of its group and kind: sparse traces are exact to float resolution whatever their
 size, so this changes values by rounding at most).
@@ -13,9 +14,14 @@ size, so this changes values by rounding at most).
 
 from __future__ import annotations
 
+import concurrent.futures
+import dataclasses
 import functools
 import json
+import multiprocessing
+import os
 import platform
+import queue
 import time
 from pathlib import Path
 from typing import Callable
@@ -35,6 +41,9 @@ DEFAULT_NARROWEST = 16
 NARROW_FROM = 10_000
 """Trial-episodes in a chunk from which its pool narrows for the tail: a second batch width
 costs a second compiled loop, worth it only when the run is long."""
+CHUNK_LANES = 2
+"""Jobs per chunk, in lanes: a chunk's lanes run about this many trials each, and a
+program's jobs make several chunks for the workers to share."""
 RESULTS_ROOT = Path("results")
 
 load_config = configs.load
@@ -169,75 +178,187 @@ def _point_record(point: configs.Point) -> dict:
             "values": point.values, "agent": point.agent, "env": point.env}
 
 
+@dataclasses.dataclass(frozen=True)
+class _Task:
+    """One chunk to run: enough to rebuild it in another process from the config."""
+    raw: dict
+    kept: dict
+    group: int
+    program: int
+    chunk: int
+    options: dict
+    path: str
+
+
+def _run_task(task: _Task, sink: Callable, cache: dict) -> tuple[dict, float]:
+    """Run one chunk and save it: returns what was saved and the seconds spent compiling."""
+    cfg = configs.from_dict(task.raw)
+    points = [p for p in cfg.points(task.kept) if p.group == task.group]
+    program = _programs(points, cfg, task.options)[task.program]
+    chunks = program.chunks(task.options["chunk_jobs"])
+    chunk = chunks[task.chunk]
+    run_chunk, seconds = program.compiled(len(chunks[0]), cache)
+    jobs, optimal, map_seconds = program.job_arrays(chunk, len(chunks[0]), cache)
+    began = time.perf_counter()
+    with pool.reporting(sink):
+        result = jax.tree_util.tree_map(np.asarray, run_chunk(jobs, len(chunk)))
+    saved = {"point": np.array([program.points[i].index for i, _ in chunk]),
+             "trial": np.array([t for _, t in chunk]),
+             "steps": result.steps[:len(chunk)], "optimal": optimal[:len(chunk)],
+             "useful_steps": np.uint64(result.useful_steps),
+             "lane_steps": np.float64(result.lane_steps),
+             "seconds": np.float64(time.perf_counter() - began)}
+    results.save_arrays(Path(task.path), **saved)
+    return saved, seconds + map_seconds
+
+
+_JAX_SETTINGS = ("jax_enable_x64", "jax_compilation_cache_dir",
+                 "jax_persistent_cache_min_compile_time_secs",
+                 "jax_persistent_cache_min_entry_size_bytes")
+_worker: dict = {}
+
+
+def _start_worker(cpus, messages, settings: dict) -> None:
+    """A worker process's start: pinned to one core before JAX starts its backend, so XLA
+    splits no operation across threads (on a batch of small per-lane operations that costs
+    more than it gains: a 128-lane step ran in 36 us on one core against 68 us on two)."""
+    os.sched_setaffinity(0, {cpus.get()})
+    for name, value in settings.items():
+        jax.config.update(name, value)
+    _worker.update(messages=messages, cache={})
+
+
+def _work(task: _Task) -> tuple[dict, float, int]:
+    sink = lambda finished, steps: _worker["messages"].put((task.path, finished, steps))
+    saved, seconds = _run_task(task, sink, _worker["cache"])
+    return saved, seconds, os.getpid()
+
+
+def default_workers() -> int:
+    """One worker process per core this process may run on."""
+    return len(os.sched_getaffinity(0))
+
+
+class _Runner:
+    """Runs tasks in this process (``workers=0``) or in ``workers`` processes, one core
+    each, and reports their progress as ``report(path, finished, steps)``."""
+
+    def __init__(self, workers: int):
+        self.workers, self.executor, self.cache = workers, None, {}
+        if workers:
+            context = multiprocessing.get_context("spawn")
+            cpus = sorted(os.sched_getaffinity(0))
+            self.cpus, self.messages = context.Queue(), context.Queue()
+            for i in range(workers):
+                self.cpus.put(cpus[i % len(cpus)])
+            settings = {name: getattr(jax.config, name) for name in _JAX_SETTINGS}
+            self.executor = concurrent.futures.ProcessPoolExecutor(
+                workers, mp_context=context, initializer=_start_worker,
+                initargs=(self.cpus, self.messages, settings))
+
+    def close(self, failed: bool = False) -> None:
+        if self.executor is not None:
+            self.executor.shutdown(wait=not failed, cancel_futures=True)
+
+    def run(self, tasks: list[_Task], report: Callable):
+        """Yield ``(task, saved, compile seconds, worker)`` as each task ends."""
+        if not self.workers:
+            for task in tasks:
+                sink = lambda finished, steps, task=task: report(task.path, finished, steps)
+                yield (task, *_run_task(task, sink, self.cache), os.getpid())
+            return
+        futures = {self.executor.submit(_work, task): task for task in tasks}
+        pending = set(futures)
+        while pending:
+            finished, pending = concurrent.futures.wait(pending, timeout=0.25)
+            self._drain(report)
+            for future in finished:
+                yield (futures[future], *future.result())
+
+    def _drain(self, report: Callable) -> None:
+        while True:
+            try:
+                report(*self.messages.get_nowait())
+            except queue.Empty:
+                return
+
+
 def run(cfg: configs.Config, out=None, *, on_progress: Callable | None = None,
         lanes: int = DEFAULT_LANES, narrowest: int = DEFAULT_NARROWEST,
-        chunk_jobs: int | None = None) -> Path:
+        chunk_jobs: int | None = None, workers: int | None = None) -> Path:
     """Run ``cfg`` into ``out`` (default ``results/<name>``), resuming what a previous run
-    of the same config left there. ``on_progress(trials_done, trials_total, agent_steps)``
-    is called from inside the compiled pools every few thousand steps. Returns the
+    of the same config left there. Chunks run in ``workers`` processes, one core each
+    (default: one per core; 0 runs them in this process). ``on_progress(trials_done,
+    trials_total, agent_steps)`` is called every few thousand steps. Returns the
     directory."""
     out = Path(out) if out is not None else RESULTS_ROOT / cfg.name
     _claim(out, cfg)
-    chunk_jobs = chunk_jobs or 8 * lanes
-    options = dict(lanes=lanes, narrowest=narrowest)
+    workers = default_workers() if workers is None else workers
+    if workers < 0:
+        raise ValueError(f"workers: {workers} is not 0 (this process) or a count >= 1")
+    options = dict(lanes=lanes, narrowest=narrowest,
+                   chunk_jobs=chunk_jobs or CHUNK_LANES * lanes)
     total = len(cfg.points()) * cfg.trials
-    done, steps_done, cache = 0, 0, {}
-    started, compile_s, run_s, lane_steps = time.perf_counter(), 0.0, 0.0, 0.0
+    started, run_wall = time.perf_counter(), 0.0
+    compile_by_worker: dict[int, float] = {}
+    steps_run = 0
     kept: dict = {}
     chunk_results: list[dict] = []
-    for group, entry in enumerate(cfg.groups):
-        points = [p for p in cfg.points(kept) if p.group == group]
-        for p_index, program in enumerate(_programs(points, cfg, options)):
-            chunks = program.chunks(chunk_jobs)
-            rows = len(chunks[0])
-            for c_index, chunk in enumerate(chunks):
-                path = out / "chunks" / f"g{group:02d}-p{p_index:02d}-c{c_index:04d}.npz"
-                expected = np.array([program.points[i].index for i, _ in chunk])
-                if path.exists():
+    running: dict[str, tuple[int, int]] = {}
+
+    def report(path=None, finished=0, steps=0):
+        if path is not None:
+            running[path] = (finished, steps)
+        if on_progress:
+            on_progress(sum(len(s["trial"]) for s in chunk_results)
+                        + sum(f for f, _ in running.values()), total,
+                        sum(int(s["useful_steps"]) for s in chunk_results)
+                        + sum(s for _, s in running.values()))
+
+    runner = _Runner(workers)
+    try:
+        for group, entry in enumerate(cfg.groups):
+            points = [p for p in cfg.points(kept) if p.group == group]
+            tasks = []
+            for p_index, program in enumerate(_programs(points, cfg, options)):
+                for c_index, chunk in enumerate(program.chunks(options["chunk_jobs"])):
+                    path = out / "chunks" / f"g{group:02d}-p{p_index:02d}-c{c_index:04d}.npz"
+                    expected = np.array([program.points[i].index for i, _ in chunk])
+                    if not path.exists():
+                        tasks.append(_Task(cfg.raw, kept, group, p_index, c_index, options,
+                                           str(path)))
+                        continue
                     saved = results.load_arrays(path)
                     if not np.array_equal(saved["point"], expected):
                         raise ValueError(f"results: {path} belongs to another sweep; "
                                          f"remove {out} or choose another --out")
-                else:
-                    run_chunk, seconds = program.compiled(rows, cache)
-                    jobs, optimal, map_seconds = program.job_arrays(chunk, rows, cache)
-                    compile_s += seconds + map_seconds
-                    offset = (done, steps_done)
-
-                    def sink(finished, agent_steps, offset=offset):
-                        if on_progress:
-                            on_progress(offset[0] + finished, total, offset[1] + agent_steps)
-
-                    began = time.perf_counter()
-                    with pool.reporting(sink):
-                        result = run_chunk(jobs, len(chunk))
-                        result = jax.tree_util.tree_map(np.asarray, result)
-                    seconds = time.perf_counter() - began
-                    saved = {"point": expected, "trial": np.array([t for _, t in chunk]),
-                             "steps": result.steps[:len(chunk)],
-                             "optimal": optimal[:len(chunk)],
-                             "useful_steps": np.uint64(result.useful_steps),
-                             "lane_steps": np.float64(result.lane_steps),
-                             "seconds": np.float64(seconds)}
-                    results.save_arrays(path, **saved)
+                    chunk_results.append(saved)
+            began = time.perf_counter()
+            for task, saved, seconds, worker in runner.run(tasks, report):
+                running.pop(task.path, None)
                 chunk_results.append(saved)
-                done += len(chunk)
-                steps_done += int(saved["useful_steps"])
-                run_s += float(saved["seconds"])
-                lane_steps += float(saved["lane_steps"])
-                if on_progress:
-                    on_progress(done, total, steps_done)
-        if entry["keep"] == "best":
-            kept = _keep_best(kept, entry["param"], points, chunk_results)
+                compile_by_worker[worker] = compile_by_worker.get(worker, 0.0) + seconds
+                steps_run += int(saved["useful_steps"])
+                report()
+            run_wall += time.perf_counter() - began
+            if entry["keep"] == "best":
+                kept = _keep_best(kept, entry["param"], points, chunk_results)
+    except BaseException:
+        runner.close(failed=True)
+        raise
+    runner.close()
     points = cfg.points(kept)
     steps = np.zeros((len(points), cfg.trials, cfg.episodes), np.int32)
     optimal = np.zeros((len(points), cfg.trials), np.int32)
     for saved in chunk_results:
         steps[saved["point"], saved["trial"]] = saved["steps"]
         optimal[saved["point"], saved["trial"]] = saved["optimal"]
+    compile_s = max(compile_by_worker.values(), default=0.0)
     _write(out, cfg, points, steps, optimal, dict(
-        wall_s=time.perf_counter() - started, compile_s=compile_s, run_s=run_s,
-        agent_steps=steps_done, lane_steps=lane_steps))
+        wall_s=time.perf_counter() - started, compile_s=compile_s,
+        run_s=max(run_wall - compile_s, 0.0), workers=workers, steps_run=steps_run,
+        agent_steps=sum(int(s["useful_steps"]) for s in chunk_results),
+        lane_steps=sum(float(s["lane_steps"]) for s in chunk_results)))
     return out
 
 
@@ -293,7 +414,8 @@ def _write(out: Path, cfg: configs.Config, points, steps, optimal, timing: dict)
         "machine": f"{platform.machine()}, {jax.devices()[0].device_kind}",
         "wall_s": round(timing["wall_s"], 3), "compile_s": round(timing["compile_s"], 3),
         "run_s": round(run_s, 3), "agent_steps": timing["agent_steps"],
-        "useful_steps_per_s": round(timing["agent_steps"] / run_s, 1) if run_s else None,
+        "useful_steps_per_s": round(timing["steps_run"] / run_s, 1) if run_s else None,
+        "workers": timing["workers"],
         "lane_utilisation": round(timing["agent_steps"] / timing["lane_steps"], 4)
         if timing["lane_steps"] else None,
         "finished": time.strftime("%Y-%m-%dT%H:%M:%S%z")})

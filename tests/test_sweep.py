@@ -51,7 +51,8 @@ def quick(tmp_path_factory):
     log = tmp_path_factory.mktemp("log") / "stderr.txt"
     with open(log, "w") as stream:
         progress = cli._Progress(quiet=False, stream=stream)
-        sweep.run(sweep.load_config(ROOT / "sweeps/quick.toml"), out, on_progress=progress)
+        sweep.run(sweep.load_config(ROOT / "sweeps/quick.toml"), out, on_progress=progress,
+                  workers=0)
     return out, log.read_text()
 
 
@@ -112,17 +113,17 @@ def test_a_sweep_killed_mid_run_resumes_to_the_same_results(quick, tmp_path):
     """Killed with SIGKILL after its first chunk, run again, on 4 lanes rather than the
     fixture's 128: the same results as the uninterrupted run."""
     broken = tmp_path / "broken"
-    # Four lanes: chunks of at most 32 jobs, one per group of 2 points x 16 trials; the
-    # second group's chunk is run only after the first is written.
+    # Four lanes: chunks of 8 jobs, four per group of 2 points x 16 trials, run one after
+    # another in the command's own process.
     args = [sys.executable, "-m", "gridjax.cli", "sweep", str(ROOT / "sweeps/quick.toml"),
-            "--lanes", "4", "--quiet", "--out", str(broken)]
+            "--lanes", "4", "--workers", "0", "--quiet", "--out", str(broken)]
     victim = subprocess.Popen(args, stderr=subprocess.PIPE, text=True)
     deadline = time.monotonic() + 600
     while not list((broken / "chunks").glob("*.npz")) and time.monotonic() < deadline:
         time.sleep(0.02)
     victim.send_signal(signal.SIGKILL)
     victim.wait()
-    assert len(list((broken / "chunks").glob("*.npz"))) == 1
+    assert 1 <= len(list((broken / "chunks").glob("*.npz"))) < 8
     assert not (broken / "manifest.json").exists()
     with pytest.raises(ValueError, match="unfinished"):
         results.load(broken)
@@ -132,6 +133,20 @@ def test_a_sweep_killed_mid_run_resumes_to_the_same_results(quick, tmp_path):
     np.testing.assert_array_equal(whole.steps, resumed.steps)
     np.testing.assert_array_equal(whole.optimal, resumed.optimal)
     assert whole.summary == resumed.summary
+
+
+def test_worker_processes_give_the_same_results(quick, tmp_path):
+    """Chunks run in two worker processes (one core each), on 8 lanes: the same results as
+    the fixture's run in this process on 128 lanes, and the progress reaches every trial."""
+    seen = []
+    out = sweep.run(sweep.load_config(ROOT / "sweeps/quick.toml"), tmp_path / "workers",
+                    lanes=8, workers=2, on_progress=lambda *args: seen.append(args))
+    whole, split = results.load(quick[0]), results.load(out)
+    np.testing.assert_array_equal(whole.steps, split.steps)
+    assert whole.summary == split.summary
+    assert split.manifest["workers"] == 2
+    assert seen[-1] == (64, 64, whole.manifest["agent_steps"])
+    assert len(list((out / "chunks").glob("*.npz"))) == 4
 
 
 def test_a_results_directory_of_another_config_is_refused(tmp_path):
