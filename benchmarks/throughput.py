@@ -68,25 +68,48 @@ def _table_6_1() -> dict:
     return config.load(ROOT / "sweeps" / "table_6_1.toml").raw
 
 
-def run_workload(name: str, scale: float) -> dict:
+def run_workload(name: str, scale: float, workers: int | None = None) -> dict:
     from gridjax import config, results, sweep
 
     raw = workloads(scale)[name]
     cfg = config.from_dict(raw)
     with tempfile.TemporaryDirectory() as out:
         started = time.perf_counter()
-        sweep.run(cfg, Path(out) / name)
+        sweep.run(cfg, Path(out) / name, workers=workers)
         wall = time.perf_counter() - started
-        manifest = results.load(Path(out) / name).manifest
-    return {
+        res = results.load(Path(out) / name)
+        per_size = _rate_per_size(res, sorted((Path(out) / name / "chunks").glob("*.npz")))
+    manifest = res.manifest
+    rss = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
+    workers_rss = resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss
+    figures = {
         "workload": name, "scale": scale, "points": manifest["points"],
         "trials": manifest["trials"], "episodes": manifest["episodes"],
+        "workers": manifest["workers"],
         "total_agent_steps": manifest["agent_steps"], "wall_s": round(wall, 2),
         "compile_s": manifest["compile_s"], "run_s": manifest["run_s"],
         "useful_steps_per_s": manifest["useful_steps_per_s"],
         "lane_utilisation": manifest["lane_utilisation"],
-        "peak_rss_mb": round(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024, 1),
+        # this process and its workers together (each worker at most the largest one)
+        "peak_rss_mb": round((rss + manifest["workers"] * workers_rss) / 1024, 1),
     }
+    if len(per_size) > 1:
+        figures["steps_per_s_per_core_by_size"] = per_size
+    return figures
+
+
+def _rate_per_size(res, chunk_files) -> dict:
+    """Agent-steps per second of one core for each map size: each chunk's steps over its
+    run seconds (compile excluded), summed per size."""
+    from gridjax import results
+
+    steps, seconds = {}, {}
+    for path in chunk_files:
+        chunk = results.load_arrays(path)
+        size = str(res.points[int(chunk["point"][0])]["env"]["size"])
+        steps[size] = steps.get(size, 0) + int(chunk["useful_steps"])
+        seconds[size] = seconds.get(size, 0.0) + float(chunk["seconds"])
+    return {size: round(steps[size] / seconds[size], 1) for size in steps}
 
 
 def run_reference(trials: int) -> dict:
@@ -146,6 +169,8 @@ def main(argv=None) -> int:
                                                "lock-step"])
     parser.add_argument("--scale", type=float, default=1.0,
                         help="multiply every trial count by this (default 1)")
+    parser.add_argument("--workers", type=int, help="sweep worker processes (default: one "
+                                                    "per core)")
     parser.add_argument("--json", help="write the figures as JSON to this file")
     args = parser.parse_args(argv)
     if args.workload:
@@ -154,16 +179,17 @@ def main(argv=None) -> int:
         elif args.workload == "lock-step":
             figures = run_lockstep(max(2, round(1000 * args.scale)))
         else:
-            figures = run_workload(args.workload, args.scale)
-        figures["peak_rss_mb"] = round(
-            resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024, 1)
+            figures = run_workload(args.workload, args.scale, args.workers)
+        figures.setdefault("peak_rss_mb", round(
+            resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024, 1))
         if args.json:
             Path(args.json).write_text(json.dumps(figures, indent=2) + "\n")
         print(json.dumps(figures))
         return 0
     import jax
 
-    rows = [_in_subprocess(["--workload", w, "--scale", str(args.scale)])
+    extra = [] if args.workers is None else ["--workers", str(args.workers)]
+    rows = [_in_subprocess(["--workload", w, "--scale", str(args.scale)] + extra)
             for w in ("W1", "W2", "W3", "W4", "W5", "reference", "lock-step")]
     report = {"machine": f"{platform.machine()}, {platform.processor() or 'cpu'}",
               "python": platform.python_version(), "jax": jax.__version__,

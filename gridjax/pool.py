@@ -11,7 +11,6 @@ the lane that ran it, the lane count or the pool's size.
 
 from __future__ import annotations
 
-import functools
 import time
 from typing import Callable, NamedTuple
 
@@ -27,6 +26,10 @@ from gridjax.validation import concrete
 DEFAULT_LANES = 256
 REPORT_EVERY = 4096
 """Iterations between two progress reports from inside a compiled pool."""
+COMPILER_OPTIONS = {"xla_cpu_use_fusion_emitters": False}
+"""XLA options a pool is compiled with: XLA's older CPU loop emitters run a pool's many
+small per-lane fusions faster (1.1-1.2 M against 0.8-1.0 M agent-steps/s, W1 on one core)
+and compile faster."""
 
 
 class Jobs(NamedTuple):
@@ -228,9 +231,6 @@ class _Program:
                           pool.useful_steps, lane_steps)
 
 
-@functools.partial(jax.jit, static_argnames=(
-    "agent_kind", "n_episodes", "height", "width", "dynamic", "generator", "max_attempts",
-    "widths", "keep_final", "report"))
 def _run(jobs: Jobs, n_jobs, agent_kind: Agent, n_episodes: int, height: int, width: int,
          dynamic: bool, generator: str, max_attempts: int, widths: tuple, keep_final: bool,
          report: bool) -> PoolResult:
@@ -240,6 +240,14 @@ def _run(jobs: Jobs, n_jobs, agent_kind: Agent, n_episodes: int, height: int, wi
                        max_attempts, keep_final, report,
                        pooled=widths != (jobs.key.shape[0],))
     return program.run(jobs, n_jobs, widths)
+
+
+_STATIC = ("agent_kind", "n_episodes", "height", "width", "dynamic", "generator",
+           "max_attempts", "widths", "keep_final", "report")
+_run_jit = jax.jit(_run, static_argnames=_STATIC, compiler_options=COMPILER_OPTIONS)
+_run_nested = jax.jit(_run, static_argnames=_STATIC)
+"""The pool as called at the top level (compiled with :data:`COMPILER_OPTIONS`), and
+inside another function's ``jit`` (whose options it takes)."""
 
 
 def lane_widths(lanes: int, n_rows: int, narrowest: int | None = None) -> tuple:
@@ -273,8 +281,10 @@ def run_pool(jobs: Jobs, agent: Agent, n_episodes: int, height: int, width: int,
     ``keep_final``, ``report``); rows of ``jobs`` beyond ``n_jobs`` are padding."""
     n_rows = jobs.key.shape[0]
     n_jobs = n_rows if n_jobs is None else n_jobs
-    return _run(jobs, jnp.asarray(n_jobs, jnp.int32),
-                **_static(agent, n_episodes, height, width, n_rows, **options))
+    nested = isinstance(jobs.key, jax.core.Tracer)
+    return (_run_nested if nested else _run_jit)(
+        jobs, jnp.asarray(n_jobs, jnp.int32),
+        **_static(agent, n_episodes, height, width, n_rows, **options))
 
 
 def compile_pool(jobs: Jobs, agent: Agent, n_episodes: int, height: int, width: int,
@@ -283,7 +293,7 @@ def compile_pool(jobs: Jobs, agent: Agent, n_episodes: int, height: int, width: 
     ``(run, seconds)``, ``run(jobs, n_jobs)`` giving a :class:`PoolResult`."""
     start = time.perf_counter()
     static = _static(agent, n_episodes, height, width, jobs.key.shape[0], **options)
-    compiled = _run.lower(jobs, jnp.int32(0), **static).compile()
+    compiled = _run_jit.lower(jobs, jnp.int32(0), **static).compile()
     return (lambda jobs, n_jobs: compiled(jobs, jnp.asarray(n_jobs, jnp.int32)),
             time.perf_counter() - start)
 
