@@ -123,11 +123,12 @@ class _Program:
         it (0 when already compiled)."""
         height, width = self.points[0].size
         env = self.points[0].env
-        key = (self.points[0].signature, self.agent.capacities, self.cfg.episodes, rows)
-        if key in cache:
-            return cache[key], 0.0
         narrowest = (self.options["narrowest"] if rows * self.cfg.episodes >= NARROW_FROM
                      else None)
+        key = (self.points[0].signature, self.agent.capacities, self.cfg.episodes, rows,
+               self.options["lanes"], narrowest)
+        if key in cache:
+            return cache[key], 0.0
         jobs = self.job_arrays(self.jobs[:1], rows, cache)[0]
         cache[key], seconds = pool.compile_pool(
             jobs, self.agent, self.cfg.episodes, height, width,
@@ -239,26 +240,37 @@ def default_workers() -> int:
     return len(os.sched_getaffinity(0))
 
 
-class _Runner:
-    """Runs tasks in this process (``workers=0``) or in ``workers`` processes, one core
-    each, and reports their progress as ``report(path, finished, steps)``."""
+class Workers:
+    """Where chunks run: in this process (``count=0``) or in ``count`` worker processes,
+    one core each. Each keeps the programs it compiled, so sweeps run one after another
+    with ``with Workers(n) as workers: run(cfg, workers=workers)`` compile each once."""
 
-    def __init__(self, workers: int):
-        self.workers, self.executor, self.cache = workers, None, {}
-        if workers:
+    def __init__(self, count: int | None = None):
+        count = default_workers() if count is None else count
+        if isinstance(count, bool) or not isinstance(count, int) or count < 0:
+            raise ValueError(f"workers: {count!r} is not 0 (this process) or a count >= 1")
+        self.workers, self.executor, self.cache = count, None, {}
+        if count:
             context = multiprocessing.get_context("spawn")
             cpus = sorted(os.sched_getaffinity(0))
             self.cpus, self.messages = context.Queue(), context.Queue()
-            for i in range(workers):
+            for i in range(count):
                 self.cpus.put(cpus[i % len(cpus)])
             settings = {name: getattr(jax.config, name) for name in _JAX_SETTINGS}
             self.executor = concurrent.futures.ProcessPoolExecutor(
-                workers, mp_context=context, initializer=_start_worker,
+                count, mp_context=context, initializer=_start_worker,
                 initargs=(self.cpus, self.messages, settings))
+
+    def __enter__(self) -> Workers:
+        return self
+
+    def __exit__(self, kind, *rest) -> None:
+        self.close(failed=kind is not None)
 
     def close(self, failed: bool = False) -> None:
         if self.executor is not None:
             self.executor.shutdown(wait=not failed, cancel_futures=True)
+            self.executor = None
 
     def run(self, tasks: list[_Task], report: Callable):
         """Yield ``(task, saved, compile seconds, worker)`` as each task ends."""
@@ -285,17 +297,15 @@ class _Runner:
 
 def run(cfg: configs.Config, out=None, *, on_progress: Callable | None = None,
         lanes: int = DEFAULT_LANES, narrowest: int = DEFAULT_NARROWEST,
-        chunk_jobs: int | None = None, workers: int | None = None) -> Path:
+        chunk_jobs: int | None = None, workers: int | Workers | None = None) -> Path:
     """Run ``cfg`` into ``out`` (default ``results/<name>``), resuming what a previous run
     of the same config left there. Chunks run in ``workers`` processes, one core each
-    (default: one per core; 0 runs them in this process). ``on_progress(trials_done,
-    trials_total, agent_steps)`` is called every few thousand steps. Returns the
-    directory."""
+    (default: one per core; 0 runs them in this process; or a :class:`Workers` to share).
+    ``on_progress(trials_done, trials_total, agent_steps)`` is called every few thousand
+    steps. Returns the directory."""
     out = Path(out) if out is not None else RESULTS_ROOT / cfg.name
     _claim(out, cfg)
-    workers = default_workers() if workers is None else workers
-    if workers < 0:
-        raise ValueError(f"workers: {workers} is not 0 (this process) or a count >= 1")
+    runner = workers if isinstance(workers, Workers) else Workers(workers)
     options = dict(lanes=lanes, narrowest=narrowest,
                    chunk_jobs=chunk_jobs or CHUNK_LANES * lanes)
     total = len(cfg.points()) * cfg.trials
@@ -315,7 +325,6 @@ def run(cfg: configs.Config, out=None, *, on_progress: Callable | None = None,
                         sum(int(s["useful_steps"]) for s in chunk_results)
                         + sum(s for _, s in running.values()))
 
-    runner = _Runner(workers)
     try:
         for group, entry in enumerate(cfg.groups):
             points = [p for p in cfg.points(kept) if p.group == group]
@@ -346,7 +355,8 @@ def run(cfg: configs.Config, out=None, *, on_progress: Callable | None = None,
     except BaseException:
         runner.close(failed=True)
         raise
-    runner.close()
+    if runner is not workers:
+        runner.close()
     points = cfg.points(kept)
     steps = np.zeros((len(points), cfg.trials, cfg.episodes), np.int32)
     optimal = np.zeros((len(points), cfg.trials), np.int32)
@@ -356,7 +366,7 @@ def run(cfg: configs.Config, out=None, *, on_progress: Callable | None = None,
     compile_s = max(compile_by_worker.values(), default=0.0)
     _write(out, cfg, points, steps, optimal, dict(
         wall_s=time.perf_counter() - started, compile_s=compile_s,
-        run_s=max(run_wall - compile_s, 0.0), workers=workers, steps_run=steps_run,
+        run_s=max(run_wall - compile_s, 0.0), workers=runner.workers, steps_run=steps_run,
         agent_steps=sum(int(s["useful_steps"]) for s in chunk_results),
         lane_steps=sum(float(s["lane_steps"]) for s in chunk_results)))
     return out

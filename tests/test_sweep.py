@@ -137,16 +137,23 @@ def test_a_sweep_killed_mid_run_resumes_to_the_same_results(quick, tmp_path):
 
 def test_worker_processes_give_the_same_results(quick, tmp_path):
     """Chunks run in two worker processes (one core each), on 8 lanes: the same results as
-    the fixture's run in this process on 128 lanes, and the progress reaches every trial."""
+    the fixture's run in this process on 128 lanes, and the progress reaches every trial.
+    A second sweep on the same workers compiles nothing."""
     seen = []
-    out = sweep.run(sweep.load_config(ROOT / "sweeps/quick.toml"), tmp_path / "workers",
-                    lanes=8, workers=2, on_progress=lambda *args: seen.append(args))
+    cfg = sweep.load_config(ROOT / "sweeps/quick.toml")
+    with sweep.Workers(2) as workers:
+        out = sweep.run(cfg, tmp_path / "workers", lanes=8, workers=workers,
+                        on_progress=lambda *args: seen.append(args))
+        again = sweep.run(cfg.replace(seed=1), tmp_path / "again", lanes=8, workers=workers)
     whole, split = results.load(quick[0]), results.load(out)
     np.testing.assert_array_equal(whole.steps, split.steps)
     assert whole.summary == split.summary
     assert split.manifest["workers"] == 2
     assert seen[-1] == (64, 64, whole.manifest["agent_steps"])
     assert len(list((out / "chunks").glob("*.npz"))) == 4
+    assert results.load(again).manifest["compile_s"] == 0
+    with pytest.raises(ValueError, match="workers: -1"):
+        sweep.Workers(-1)
 
 
 def test_a_results_directory_of_another_config_is_refused(tmp_path):
