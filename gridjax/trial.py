@@ -52,14 +52,18 @@ class Trial:
         self.env = GridWorld(height, width, generator, max_attempts, dynamic=dynamic)
         self.learner = agent.learner(height, width)
 
-    def begin(self, key, grid, agent_params, env_params: EnvParams) -> Lane:
-        """InitEnvironment on ``grid``, the agent's InitAgent and first StartTrial."""
+    def begin(self, key, grid, agent_params, env_params: EnvParams,
+              agent_state=None) -> Lane:
+        """InitEnvironment on ``grid``, the agent's InitAgent and first StartTrial.
+        ``agent_state`` (the learner's state, its value tables) replaces InitAgent's fresh
+        one: the trial then starts from what an earlier trial learnt."""
         k_reset, k_first, k_loop = jax.random.split(key, 3)
         extra = 1 if self.agent.cap_counts_extra_step else 0
         env_params = env_params.replace(max_steps=env_params.max_steps + extra)
         _, env_state = self.env.reset(k_reset, env_params, grid)
-        state = self.learner.start_episode(k_first, self.learner.init(env_state),
-                                           agent_params, env_state)
+        if agent_state is None:
+            agent_state = self.learner.init(env_state)
+        state = self.learner.start_episode(k_first, agent_state, agent_params, env_state)
         return Lane(rng.hash_key(k_loop), jnp.int32(0), jnp.int32(0),
                     jnp.zeros(self.n_episodes, jnp.int32), env_state, state,
                     jnp.asarray(False), agent_params, env_params)
