@@ -1,0 +1,223 @@
+"""The knowledge-transfer experiment (§5.3): evaluation without learning leaves the tables
+as they are, swapping is exact, the evaluation of the own tables is the trained agent's,
+the summary is what the raw arrays give, and bad input is named. One tiny experiment
+(3 pairs of 10x10 maps) serves every test, so each program compiles once."""
+
+import functools
+import json
+
+import chex
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from gridjax import maps, results, transfer
+from gridjax.metrics import Z_95
+from gridjax.trial import Trial
+
+SETTINGS = transfer.Settings(pairs=3, train_episodes=10, eval_episodes=3, size=10,
+                             max_steps=200)
+EVAL = SETTINGS.eval_agent()
+TRIAL = Trial(transfer.kind_of(EVAL), 1, SETTINGS.size, SETTINGS.size, dynamic=False)
+RUN = jax.jit(transfer.run_episode, static_argnums=0)
+OWN, SWAPPED = transfer.OWN, transfer.SWAPPED
+
+
+@pytest.fixture(scope="module")
+def experiment(tmp_path_factory):
+    """The trained agents (full states), and the experiment run into a directory."""
+    root = tmp_path_factory.mktemp("transfer")
+    grids, _ = transfer.draw_pairs(SETTINGS)
+    trained = transfer.train(SETTINGS, grids)
+    out = transfer.run(SETTINGS, root / SETTINGS.name)
+    return dict(root=root, out=out, grids=grids, trained=trained,
+                raw=results.load_arrays(out / "raw.npz"),
+                saved=results.load_arrays(out / "train.npz"),
+                summary=json.loads((out / "summary.json").read_text()))
+
+
+def agent(trained, pair, side):
+    return jax.tree_util.tree_map(lambda x: jnp.asarray(x[pair, side]), trained.agent)
+
+
+def test_alpha_zero_evaluation_leaves_the_tables_unchanged(experiment):
+    state = agent(experiment["trained"], 0, 1)
+    assert np.abs(np.asarray(state.low.q)).max() > 0  # trained tables, not zeros
+    grid = experiment["grids"][0, 1]
+    key = jax.random.key(3)
+    lane = RUN(TRIAL, key, grid, state, EVAL.params, SETTINGS.env_params())
+    assert int(lane.t) > 0
+    np.testing.assert_array_equal(lane.agent.high.q, state.high.q)
+    np.testing.assert_array_equal(lane.agent.low.q, state.low.q)
+    # The same episode with learning on does change them: the check can fail.
+    learning = SETTINGS.agent().params
+    lane = RUN(TRIAL, key, grid, state, learning, SETTINGS.env_params())
+    assert not np.array_equal(lane.agent.low.q, state.low.q)
+
+
+def test_swapping_twice_gives_back_the_original(experiment):
+    a, b = agent(experiment["trained"], 1, 0), agent(experiment["trained"], 1, 1)
+    a1, b1 = transfer.swap_low(a, b)
+    np.testing.assert_array_equal(a1.low.q, b.low.q)
+    np.testing.assert_array_equal(b1.low.q, a.low.q)
+    np.testing.assert_array_equal(a1.high.q, a.high.q)
+    chex.assert_trees_all_equal(transfer.swap_low(a1, b1), (a, b))
+    # condition_tables builds the same swap, vmapped over the four conditions.
+    high, low = jax.vmap(transfer.condition_tables, in_axes=(None, None, None, 0))(
+        a.high.q, a.low.q, b.low.q, jnp.arange(4))
+    np.testing.assert_array_equal(low[SWAPPED], a1.low.q)
+    np.testing.assert_array_equal(high[SWAPPED], a.high.q)
+    np.testing.assert_array_equal(low[OWN], a.low.q)
+    assert not np.asarray(low[2:]).any() and not np.asarray(high[3]).any()
+    np.testing.assert_array_equal(high[2], a.high.q)
+
+
+def test_own_evaluation_is_the_trained_agent_evaluated_directly(experiment):
+    """Each 'own' episode of the pooled evaluation (from the tables saved after training,
+    traces fresh) is the episode of the trained agent's own state, trace included."""
+    raw, trained = experiment["raw"], experiment["trained"]
+    np.testing.assert_array_equal(experiment["saved"]["low_q"], trained.agent.low.q)
+    keys = transfer.eval_keys(SETTINGS)
+    for pair in range(SETTINGS.pairs):
+        for side in range(2):
+            state = agent(trained, pair, side)
+            for episode in range(SETTINGS.eval_episodes):
+                lane = RUN(TRIAL, keys[pair, side, episode], experiment["grids"][pair, side],
+                           state, EVAL.params, SETTINGS.env_params())
+                steps, capped = transfer.episode_outcome(TRIAL, lane)
+                assert int(steps) == raw["steps"][pair, side, OWN, episode]
+                assert bool(capped) == raw["capped"][pair, side, OWN, episode]
+
+
+def test_run_episode_vmaps(experiment):
+    raw, trained = experiment["raw"], experiment["trained"]
+    run = jax.jit(jax.vmap(functools.partial(transfer.run_episode, TRIAL),
+                           in_axes=(0, None, None, None, None)))
+    lanes = run(transfer.eval_keys(SETTINGS)[2, 0], experiment["grids"][2, 0],
+                agent(trained, 2, 0), EVAL.params, SETTINGS.env_params())
+    np.testing.assert_array_equal(lanes.steps[:, 0], raw["steps"][2, 0, OWN])
+
+
+def test_a_low_level_swapped_with_an_identical_copy_changes_nothing(experiment):
+    saved, raw = experiment["saved"], experiment["raw"]
+    low = np.repeat(saved["low_q"][:, :1], 2, axis=1)  # both agents of a pair get a's low
+    steps, capped, _, _ = transfer.evaluate_pairs(SETTINGS, experiment["grids"],
+                                                  saved["high_q"], low)
+    np.testing.assert_array_equal(steps[:, :, SWAPPED], steps[:, :, OWN])
+    np.testing.assert_array_equal(capped[:, :, SWAPPED], capped[:, :, OWN])
+    # a's own tables are as before; b's own is b's high level with a's low: b's old swap.
+    np.testing.assert_array_equal(steps[:, 0, OWN], raw["steps"][:, 0, OWN])
+    np.testing.assert_array_equal(steps[:, 1, OWN], raw["steps"][:, 1, SWAPPED])
+    np.testing.assert_array_equal(steps[:, :, 2:], raw["steps"][:, :, 2:])
+
+
+def test_evaluation_compiles_once_for_a_batch_and_lanes_do_not_matter(experiment):
+    run = jax.jit(chex.assert_max_traces(transfer.evaluate_jobs, n=1),
+                  static_argnames=("agent_kind", "height", "width", "lanes", "report"))
+    saved, raw = experiment["saved"], experiment["raw"]
+    static = dict(agent_params=EVAL.params, env_params=SETTINGS.env_params(),
+                  agent_kind=TRIAL.agent, height=SETTINGS.size, width=SETTINGS.size, lanes=7)
+    for low in (saved["low_q"], saved["low_q"][:, ::-1]):  # own tables, then swapped
+        jobs = transfer.eval_jobs(SETTINGS, experiment["grids"], saved["high_q"], low)
+        out = run(**jobs, **static)  # 7 lanes take the 72 jobs in turn
+        steps = np.asarray(out.steps).reshape(raw["steps"].shape)
+        expected = raw["steps"] if low is saved["low_q"] else raw["steps"][:, :, [1, 0, 2, 3]]
+        np.testing.assert_array_equal(steps, expected)
+        assert int(out.useful_steps) == steps.sum() <= float(out.lane_steps)
+
+
+def test_a_greedy_agent_that_loops_for_ever_is_cut_off_at_the_cap():
+    """Fresh tables, ε = 0: every tie goes to North, the high level never changes its
+    direction, and the agent stands against the top edge, far from the goal's block."""
+    grid = maps.parse("\n".join(["." * 10] * 9 + ["G" + "." * 8 + "S"]))
+    greedy = transfer.Settings(**dict(SETTINGS.to_dict(), greedy=True)).eval_agent()
+    state = transfer.agent_state(TRIAL.learner, jnp.zeros(4 * 4), jnp.zeros(512 * 4))
+    params = SETTINGS.env_params().replace(max_steps=60)
+    lane = RUN(TRIAL, jax.random.key(0), grid, state, greedy.params, params)
+    steps, capped = transfer.episode_outcome(TRIAL, lane)
+    assert int(steps) == 60 and bool(capped)
+    np.testing.assert_array_equal(lane.env.position, [0, 9])
+    assert transfer.Settings(variant="thesis").cap == 5001 and SETTINGS.cap == 200
+
+
+def test_the_summary_is_what_the_raw_arrays_give(experiment):
+    raw, summary = experiment["raw"], experiment["summary"]
+    assert list(raw["conditions"]) == list(transfer.CONDITIONS)
+    per_pair = raw["steps"].astype(float).mean(axis=(1, 3))
+
+    def check(entry, samples):
+        n = len(samples)
+        half = Z_95 * samples.std(ddof=1) / np.sqrt(n)
+        np.testing.assert_allclose(entry["mean"], samples.mean())
+        np.testing.assert_allclose(entry["ci"], [samples.mean() - half,
+                                                 samples.mean() + half])
+        assert entry["n_pairs"] == n == SETTINGS.pairs
+
+    for c, name in enumerate(transfer.CONDITIONS):
+        entry = summary["conditions"][name]
+        check(entry, per_pair[:, c])
+        np.testing.assert_allclose(entry["capped_share"], raw["capped"][:, :, c].mean())
+    assert (raw["steps"][raw["capped"]] == SETTINGS.cap).all()
+    for a, b in transfer.DIFFERENCES:
+        i, j = transfer.CONDITIONS.index(a), transfer.CONDITIONS.index(b)
+        check(summary["differences"][f"{a}-{b}"], per_pair[:, i] - per_pair[:, j])
+    check(summary["training"]["first_episode"], raw["train_steps"][:, :, 0].mean(axis=1))
+    assert summary["settings"] == SETTINGS.to_dict()
+    assert summary["verdict"]["label"] in (
+        "no verdict", "completely transferable", "mostly successful",
+        "unsuccessful (no knowledge transferred)", "unsuccessful (large drop)")
+
+
+def _summary(own, d_ci, gain_own_lo, gain_swapped_lo):
+    d_mean = sum(d_ci) / 2
+    return {"conditions": {"own": {"mean": own}},
+            "differences": {"swapped-own": {"mean": d_mean, "ci": list(d_ci)}},
+            "gain_over_untrained": {"own": {"ci": [gain_own_lo, 0]},
+                                    "swapped": {"ci": [gain_swapped_lo, 0]}}}
+
+
+@pytest.mark.parametrize("d_ci, gain_own, gain_swapped, label", [
+    ((-10, 10), 50, 40, "completely transferable"),      # no significant drop
+    ((2, 4), 50, 40, "completely transferable"),         # within 5 % of own (100)
+    ((-10, 40), 50, 40, "mostly successful"),            # too wide to call complete
+    ((10, 30), 50, 40, "mostly successful"),             # a drop of 20 %
+    ((40, 60), 50, 10, "unsuccessful (large drop)"),     # a drop of 50 %
+    ((40, 60), 50, -5, "unsuccessful (no knowledge transferred)"),
+    ((-10, 10), -5, -5, "no verdict"),                   # own no better than untrained
+])
+def test_verdict_thresholds(d_ci, gain_own, gain_swapped, label):
+    assert transfer.verdict(_summary(100.0, d_ci, gain_own, gain_swapped))["label"] == label
+
+
+def test_report_section_renders_every_condition(experiment, tmp_path):
+    for path in (experiment["root"], experiment["out"]):
+        text = transfer.report_section(path)
+        assert text.startswith("## Knowledge transfer (§5.3)")
+        for name in transfer.CONDITIONS:
+            assert f"| {name} | {transfer.CONDITION_TEXT[name]} |" in text
+        own = experiment["summary"]["conditions"]["own"]
+        assert f"| {own['mean']:,.1f} |" in text and "swapped − own" in text
+        assert f"**Verdict: {experiment['summary']['verdict']['label']}**" in text
+        assert "3 pairs of 10×10 maps" in text
+    with pytest.raises(ValueError, match="holds no finished transfer experiment"):
+        transfer.report_section(tmp_path)
+
+
+def test_a_finished_experiment_is_kept_and_a_stopped_one_resumes_after_training(
+        experiment, tmp_path, monkeypatch):
+    out = experiment["out"]
+    before = (out / "summary.json").stat().st_mtime_ns
+    assert transfer.run(SETTINGS, out) == out
+    assert (out / "summary.json").stat().st_mtime_ns == before
+    # A run stopped after training: the evaluation runs from train.npz, training does not.
+    copy = tmp_path / "stopped"
+    copy.mkdir()
+    for name in ("config.json", "train.npz"):
+        (copy / name).write_bytes((out / name).read_bytes())
+    monkeypatch.setattr(transfer, "train", lambda *a, **k: pytest.fail("trained again"))
+    transfer.run(SETTINGS, copy)
+    assert json.loads((copy / "summary.json").read_text()) == experiment["summary"]
+    other = transfer.Settings(**dict(SETTINGS.to_dict(), pairs=4))
+    with pytest.raises(ValueError, match=r"other settings \(pairs\)"):
+        transfer.run(other, out)
