@@ -6,6 +6,7 @@
     gridjax plot DIR          (re)draw the plots
     gridjax validate CONFIG   check a config without running it
     gridjax map ...           draw a random map
+    gridjax transfer [--out DIR] [--pairs N] ...   the knowledge-transfer experiment (§5.3)
 """
 
 from __future__ import annotations
@@ -56,8 +57,8 @@ class _Progress:
     """Trials finished of all, agent-steps per second and an ETA: a tqdm bar on a
     terminal, a log line every few seconds otherwise, nothing with --quiet."""
 
-    def __init__(self, quiet: bool, stream=sys.stderr):
-        self.quiet, self.stream = quiet, stream
+    def __init__(self, quiet: bool, stream=sys.stderr, unit: str = "trial"):
+        self.quiet, self.stream, self.unit = quiet, stream, unit
         self.bar, self.started, self.logged = None, time.monotonic(), 0.0
 
     def __call__(self, done: int, total: int, steps: int) -> None:
@@ -68,13 +69,13 @@ class _Progress:
             from tqdm import tqdm
 
             if self.bar is None:
-                self.bar = tqdm(total=total, unit="trial", file=self.stream, smoothing=0.1)
+                self.bar = tqdm(total=total, unit=self.unit, file=self.stream, smoothing=0.1)
             self.bar.update(done - self.bar.n)
             self.bar.set_postfix_str(f"{steps / elapsed / 1e6:.2f} M steps/s", refresh=True)
         elif time.monotonic() - self.logged >= LOG_EVERY_S or done == total:
             self.logged = time.monotonic()
             eta = (total - done) * elapsed / done if done else float("nan")
-            print(f"{done}/{total} trials, {steps} agent-steps, "
+            print(f"{done}/{total} {self.unit}s, {steps} agent-steps, "
                   f"{steps / elapsed / 1e6:.2f} M steps/s, ETA {eta:.0f} s",
                   file=self.stream, flush=True)
 
@@ -83,14 +84,19 @@ class _Progress:
             self.bar.close()
 
 
-def _sweep(args) -> int:
+def _keep_compiled() -> None:
+    """Keep compiled programs across runs."""
     import jax
 
-    from gridjax import sweep
-
-    if not jax.config.jax_compilation_cache_dir:  # compiled programs kept across runs
+    if not jax.config.jax_compilation_cache_dir:
         jax.config.update("jax_compilation_cache_dir", str(CACHE_DIR))
         jax.config.update("jax_persistent_cache_min_compile_time_secs", 1.0)
+
+
+def _sweep(args) -> int:
+    from gridjax import sweep
+
+    _keep_compiled()
     cfgs = [_load(argparse.Namespace(**dict(vars(args), config=path)))
             for path in args.config]
     if args.out and len(cfgs) > 1:
@@ -171,6 +177,48 @@ def _plot(args) -> int:
     return 0
 
 
+def _transfer(args) -> int:
+    from gridjax import transfer
+
+    given = {key: getattr(args, key) for key in (
+        "pairs", "train_episodes", "eval_episodes", "size", "density", "variant",
+        "termination", "greedy", "learn", "seed", "max_steps") if getattr(args, key) is not None}
+    if given.get("pairs") is None:
+        variant = given.get("variant", transfer.Settings.variant)
+        given["pairs"] = transfer.DEFAULT_PAIRS.get(variant, transfer.Settings.pairs)
+    settings = transfer.Settings(**given)
+    _keep_compiled()
+    out = Path(args.out) / settings.name
+    stages: dict = {}
+
+    def on_progress(stage, done, total, steps):
+        if stage not in stages:
+            for bar in stages.values():
+                bar.close()
+            stages[stage] = _Progress(args.quiet, unit="trial" if stage == "training"
+                                      else "episode")
+            if not args.quiet:
+                print(f"{settings.name}: {stage}", file=sys.stderr, flush=True)
+        stages[stage](done, total, steps)
+
+    try:
+        transfer.run(settings, out, on_progress=None if args.quiet else on_progress)
+    finally:
+        for bar in stages.values():
+            bar.close()
+    manifest = json.loads((out / "manifest.json").read_text())
+    summary = json.loads((out / "summary.json").read_text())
+    for name in transfer.CONDITIONS:
+        c = summary["conditions"][name]
+        print(f"{name:>14}: {c['mean']:8.1f} steps/episode, 95% CI [{c['ci'][0]:.1f}, "
+              f"{c['ci'][1]:.1f}], capped {100 * c['capped_share']:.1f}%")
+    d = summary["differences"]["swapped-own"]
+    print(f"swapped - own: {d['mean']:.1f} [{d['ci'][0]:.1f}, {d['ci'][1]:.1f}] over "
+          f"{summary['n_pairs']} pairs; verdict: {summary['verdict']['label']}")
+    print(f"{settings.name}: {manifest['wall_s']:.1f} s; results in {out}")
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog="gridjax", description="Tabular reinforcement learning on gridworlds, in JAX.")
@@ -218,6 +266,34 @@ def build_parser() -> argparse.ArgumentParser:
     draw.add_argument("--generator", choices=gridjax.maps.GENERATORS, default="blob")
     draw.add_argument("--seed", type=int, default=0)
     draw.set_defaults(run=_map)
+
+    move = commands.add_parser(
+        "transfer", help="the knowledge-transfer experiment (thesis §5.3)",
+        description="Train a hierarchical agent on each map of random pairs, exchange the "
+                    "pair's low-level value functions and evaluate at once without "
+                    "learning (own, swapped, untrained low level, untrained), into "
+                    "DIR/<variant>-<termination>[-greedy][-learn]/. A finished experiment "
+                    "is not run again; a stopped one resumes after its training.")
+    move.add_argument("--out", default="reproduction/results/transfer",
+                      help="results root (default reproduction/results/transfer)")
+    move.add_argument("--pairs", type=int,
+                      help="pairs of maps (default 32 described, 16 thesis)")
+    move.add_argument("--train-episodes", type=int, help="training episodes (default 300)")
+    move.add_argument("--eval-episodes", type=int,
+                      help="evaluation episodes per agent and condition (default 20)")
+    move.add_argument("--size", type=int, help="map side (default 32)")
+    move.add_argument("--density", type=float, help="obstacle density in [0, 1) (default 0.2)")
+    move.add_argument("--variant", help="thesis or described (default described)")
+    move.add_argument("--termination", help="goal_block or goal_cell (default goal_block)")
+    move.add_argument("--max-steps", type=int, help="steps per episode cap (default 5000)")
+    move.add_argument("--greedy", action="store_const", const=True,
+                      help="evaluate with epsilon 0 (default: epsilon as in training)")
+    move.add_argument("--learn", action="store_const", const=True,
+                      help="evaluation episodes learn as in training, each from the "
+                           "exchanged tables (default: alpha 0)")
+    move.add_argument("--seed", type=int, help="seed (default 0)")
+    move.add_argument("--quiet", action="store_true", help="no progress output")
+    move.set_defaults(run=_transfer)
     return parser
 
 

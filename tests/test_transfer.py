@@ -5,6 +5,7 @@ the summary is what the raw arrays give, and bad input is named. One tiny experi
 
 import functools
 import json
+import re
 
 import chex
 import jax
@@ -12,7 +13,7 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from gridjax import maps, results, transfer
+from gridjax import cli, maps, results, transfer
 from gridjax.metrics import Z_95
 from gridjax.trial import Trial
 
@@ -221,3 +222,29 @@ def test_a_finished_experiment_is_kept_and_a_stopped_one_resumes_after_training(
     other = transfer.Settings(**dict(SETTINGS.to_dict(), pairs=4))
     with pytest.raises(ValueError, match=r"other settings \(pairs\)"):
         transfer.run(other, out)
+
+
+def test_the_command_line_runs_an_experiment(experiment, tmp_path, capsys):
+    args = ["transfer", "--out", str(tmp_path), "--pairs", "3", "--train-episodes", "10",
+            "--eval-episodes", "3", "--size", "10", "--max-steps", "200", "--quiet"]
+    assert cli.main(args) == 0
+    out = capsys.readouterr().out
+    assert "swapped - own:" in out and str(tmp_path / SETTINGS.name) in out
+    summary = json.loads((tmp_path / SETTINGS.name / "summary.json").read_text())
+    assert summary == experiment["summary"]
+
+
+@pytest.mark.parametrize("args, message", [
+    (["--pairs", "0"], r"pairs: 0 is not an integer in \[1, inf\]"),
+    (["--eval-episodes", "0"], r"eval_episodes: 0 is not an integer in \[1, inf\]"),
+    (["--density", "1"], r"density: 1.0 is outside \[0, 1\)"),
+    (["--density", "-0.1"], r"density: -0.1 is outside \[0, 1\)"),
+    (["--variant", "fancy"], r"variant: 'fancy' is not one of \('thesis', 'described'\)"),
+    (["--termination", "goal"], r"termination: 'goal' is not one of"),
+    (["--size", "1"], r"size: 1 is not an integer in \[2, inf\]"),
+])
+def test_bad_command_line_input_names_the_field(args, message, capsys):
+    assert cli.main(["transfer", "--quiet"] + args) == 2
+    err = capsys.readouterr().err
+    assert err.startswith("gridjax: error: ")
+    assert re.search(message, err), err
