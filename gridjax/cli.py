@@ -184,8 +184,9 @@ def _transfer(args) -> int:
         "pairs", "train_episodes", "eval_episodes", "size", "density", "variant",
         "termination", "greedy", "learn", "seed", "max_steps") if getattr(args, key) is not None}
     if given.get("pairs") is None:
-        variant = given.get("variant", transfer.Settings.variant)
-        given["pairs"] = transfer.DEFAULT_PAIRS.get(variant, transfer.Settings.pairs)
+        kind = (given.get("variant", transfer.Settings.variant),
+                given.get("termination", transfer.Settings.termination))
+        given["pairs"] = transfer.DEFAULT_PAIRS.get(kind, transfer.Settings.pairs)
     settings = transfer.Settings(**given)
     _keep_compiled()
     out = Path(args.out) / settings.name
@@ -197,9 +198,10 @@ def _transfer(args) -> int:
                 bar.close()
             stages[stage] = _Progress(args.quiet, unit="trial" if stage == "training"
                                       else "episode")
-            if not args.quiet:
-                print(f"{settings.name}: {stage}", file=sys.stderr, flush=True)
-        stages[stage](done, total, steps)
+            print(f"{settings.name}: {stage}", file=sys.stderr, flush=True)
+            stages[stage].offset = steps  # rates count from the first report, after compiling
+            return
+        stages[stage](done, total, steps - stages[stage].offset)
 
     try:
         transfer.run(settings, out, on_progress=None if args.quiet else on_progress)
@@ -277,7 +279,9 @@ def build_parser() -> argparse.ArgumentParser:
     move.add_argument("--out", default="reproduction/results/transfer",
                       help="results root (default reproduction/results/transfer)")
     move.add_argument("--pairs", type=int,
-                      help="pairs of maps (default 32 described, 16 thesis)")
+                      help="pairs of maps (default: 32 for the described variant ending at "
+                           "the goal block, 16 for it at the goal cell and for the thesis "
+                           "variant at the block, 8 for that at the cell)")
     move.add_argument("--train-episodes", type=int, help="training episodes (default 300)")
     move.add_argument("--eval-episodes", type=int,
                       help="evaluation episodes per agent and condition (default 20)")

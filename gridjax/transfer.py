@@ -90,9 +90,12 @@ DIFFERENCES = (("swapped", "own"), ("swapped", "untrained"), ("untrained_low", "
 COMPLETE_MARGIN = 0.05
 SMALL_DROP = 0.25
 """The verdict's thresholds, as shares of the own condition's mean (see :func:`verdict`)."""
-DEFAULT_PAIRS = {"described": 32, "thesis": 16}
-"""Pairs per experiment by default: a few minutes each on two cores (the thesis variant's
-episodes often run to the 5000-step cap, so it gets fewer)."""
+DEFAULT_PAIRS = {("described", "goal_block"): 32, ("thesis", "goal_block"): 16,
+                 ("described", "goal_cell"): 16, ("thesis", "goal_cell"): 8}
+"""Pairs per experiment by default, (variant, termination): each runs in one to three
+minutes on two cores at the thesis's size. Fewer where episodes often run to the
+5000-step cap: the thesis variant's HQ is stuck in most of them, and ending at the goal
+cell, which the high level cannot see inside the goal's block, is harder for both."""
 DEFAULT_LANES = 256
 REPORT_EVERY = 4096
 RESULTS_DIR = Path("reproduction/results/transfer")
@@ -450,8 +453,10 @@ def verdict(summary: dict) -> dict:
        drop) or hi ≤ 5 % of own (the drop is below a 5 % margin);
     2. "unsuccessful (no knowledge transferred)": swapped is not better than untrained
        (the CI of untrained − swapped does not lie above 0), as §5.3 expects then;
-    3. "mostly successful": the mean drop d is at most 25 % of own;
-    4. "unsuccessful (large drop)": otherwise, §5.3's "large decrease".
+    3. "inconclusive": lo ≤ 0 but hi > 25 % of own: the pairs cannot tell no drop from a
+       large one;
+    4. "mostly successful": the mean drop d is at most 25 % of own;
+    5. "unsuccessful (large drop)": otherwise, §5.3's "large decrease".
     """
     own = summary["conditions"]["own"]["mean"]
     d = summary["differences"]["swapped-own"]
@@ -469,6 +474,10 @@ def verdict(summary: dict) -> dict:
     elif not gain_swapped > 0:
         label, reason = "unsuccessful (no knowledge transferred)", (
             "swapped is not significantly better than untrained")
+    elif lo <= 0:
+        label, reason = "inconclusive", (
+            f"the CI of swapped − own includes 0 and drops of more than {SMALL_DROP:.0%} "
+            f"of own; more pairs are needed")
     elif d["mean"] <= SMALL_DROP * own:
         label, reason = "mostly successful", (
             f"a drop of {d['mean'] / own:.0%} of own, at most {SMALL_DROP:.0%}")
@@ -526,8 +535,10 @@ def _claim(out: Path, settings: Settings) -> None:
     record = out / "config.json"
     if record.exists():
         held = json.loads(record.read_text())["settings"]
-        if held != settings.to_dict():
-            changed = sorted(k for k in held if held[k] != settings.to_dict().get(k))
+        wanted = settings.to_dict()
+        if held != wanted:
+            changed = sorted(k for k in held.keys() | wanted.keys()
+                             if held.get(k) != wanted.get(k))
             raise ValueError(f"results: {out} holds a transfer experiment with other "
                              f"settings ({', '.join(changed)}); remove it or choose another "
                              f"--out")
@@ -600,13 +611,12 @@ def run(settings: Settings, out: Path, on_progress: Callable | None = None,
     return out
 
 
-DEFAULT_EXPERIMENTS = (
-    Settings(variant="described", termination="goal_block", pairs=DEFAULT_PAIRS["described"]),
-    Settings(variant="thesis", termination="goal_block", pairs=DEFAULT_PAIRS["thesis"]),
-)
-"""The default experiments: the described HQ on the thesis's task (goal block), and the
-thesis's HQ as it ran (listing's quirks, goal block); the thesis variant gets fewer pairs
-because many of its episodes run to the 5000-step cap."""
+DEFAULT_EXPERIMENTS = tuple(
+    Settings(variant=variant, termination=termination, pairs=pairs)
+    for (variant, termination), pairs in DEFAULT_PAIRS.items())
+"""The default experiments: the described HQ and the thesis's (the listing's quirks
+included) on the thesis's task, ending at the goal's block (A.3.3), then both on Q(λ)'s
+task, ending at the goal cell; evaluation ε-greedy without learning."""
 
 
 def run_default(out_dir: Path = RESULTS_DIR, trials: int | None = None,
@@ -676,8 +686,11 @@ def _section(directory: Path) -> str:
               f"transferable if the CI of swapped − own includes 0 or lies within "
               f"{th['complete_margin']:.0%} of own (and its upper end within "
               f"{th['small_drop']:.0%}); unsuccessful if swapped is not significantly better "
-              f"than untrained; mostly successful if the mean drop is at most "
-              f"{th['small_drop']:.0%} of own; otherwise unsuccessful (large drop)."]
+              f"than untrained; inconclusive if the CI includes 0 but reaches beyond "
+              f"{th['small_drop']:.0%}; mostly successful if the drop is significant but its "
+              f"mean is at most {th['small_drop']:.0%} of own; otherwise unsuccessful (large "
+              f"drop). No verdict if the trained agents are not significantly better than "
+              f"untrained ones."]
     if manifest:
         lines += ["", f"Run time {_fmt(manifest['wall_s'])} s (training "
                   f"{_fmt(manifest['train_s'])} s, evaluation {_fmt(manifest['eval_s'])} s, "

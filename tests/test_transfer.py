@@ -113,6 +113,21 @@ def test_a_low_level_swapped_with_an_identical_copy_changes_nothing(experiment):
     np.testing.assert_array_equal(steps[:, :, 2:], raw["steps"][:, :, 2:])
 
 
+def test_a_learning_evaluation_starts_each_episode_from_the_given_tables(experiment):
+    learn = transfer.Settings(**dict(SETTINGS.to_dict(), learn=True))
+    assert learn.name == "described-goal_block-learn"
+    params = learn.eval_agent().params
+    assert params.high.alpha == params.low.alpha == 0.7 and params.low.epsilon == 0.05
+    saved, trained = experiment["saved"], experiment["trained"]
+    steps, _, _, _ = transfer.evaluate_pairs(learn, experiment["grids"], saved["high_q"],
+                                             saved["low_q"])
+    keys = transfer.eval_keys(SETTINGS)
+    for episode in range(SETTINGS.eval_episodes):
+        lane = RUN(TRIAL, keys[1, 0, episode], experiment["grids"][1, 0],
+                   agent(trained, 1, 0), params, SETTINGS.env_params())
+        assert int(lane.steps[0]) == steps[1, 0, OWN, episode]
+
+
 def test_evaluation_compiles_once_for_a_batch_and_lanes_do_not_matter(experiment):
     run = jax.jit(chex.assert_max_traces(transfer.evaluate_jobs, n=1),
                   static_argnames=("agent_kind", "height", "width", "lanes", "report"))
@@ -166,7 +181,7 @@ def test_the_summary_is_what_the_raw_arrays_give(experiment):
     check(summary["training"]["first_episode"], raw["train_steps"][:, :, 0].mean(axis=1))
     assert summary["settings"] == SETTINGS.to_dict()
     assert summary["verdict"]["label"] in (
-        "no verdict", "completely transferable", "mostly successful",
+        "no verdict", "completely transferable", "mostly successful", "inconclusive",
         "unsuccessful (no knowledge transferred)", "unsuccessful (large drop)")
 
 
@@ -181,7 +196,7 @@ def _summary(own, d_ci, gain_own_lo, gain_swapped_lo):
 @pytest.mark.parametrize("d_ci, gain_own, gain_swapped, label", [
     ((-10, 10), 50, 40, "completely transferable"),      # no significant drop
     ((2, 4), 50, 40, "completely transferable"),         # within 5 % of own (100)
-    ((-10, 40), 50, 40, "mostly successful"),            # too wide to call complete
+    ((-10, 40), 50, 40, "inconclusive"),                 # too wide to call complete
     ((10, 30), 50, 40, "mostly successful"),             # a drop of 20 %
     ((40, 60), 50, 10, "unsuccessful (large drop)"),     # a drop of 50 %
     ((40, 60), 50, -5, "unsuccessful (no knowledge transferred)"),
