@@ -35,10 +35,10 @@ same, and one suffices.
 
 ``learn=True`` is another reading of "without allowing any training time": the agents run
 as in training, α included, and each evaluation episode starts from the exchanged tables
-(what is learnt in one is not carried to the next), so it measures the first episode after
-the exchange. Frozen agents (the default) fare much worse than at the end of their
-training: a trained HQ agent leaves the loops it falls into by lowering their values as it
-goes, which α = 0 forbids.
+(what is learnt in one is not carried to the next, and each starts with an empty trace),
+so it measures the first episode after the exchange. Frozen agents (the default) fare much
+worse than at the end of their training: a trained HQ agent leaves the loops it falls into
+by lowering their values as it goes, which α = 0 forbids.
 
 Randomness: each (pair, agent, evaluation episode) has one key, shared by the four
 conditions, so they are compared on common random numbers. Each evaluation episode is a
