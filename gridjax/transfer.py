@@ -299,9 +299,10 @@ def evaluate_jobs(keys, subject, grids, high_q, low_q, agent_params, env_params:
 
 
 evaluate = jax.jit(evaluate_jobs, static_argnames=("agent_kind", "height", "width", "lanes",
-                                                    "report"))
+                                                    "report"),
+                   compiler_options=pool.COMPILER_OPTIONS)
 """:func:`evaluate_jobs`, jit-compiled once per agent kind, map size, lane count and job
-count."""
+count, with the pool's XLA options."""
 
 
 class reporting:
