@@ -120,7 +120,7 @@ class _Program:
 
     def compiled(self, rows: int, cache: dict):
         """The compiled pool for chunks of ``rows`` jobs, and the seconds spent compiling
-        it (0 when already compiled)."""
+        it and the map generator (0 when already compiled)."""
         height, width = self.points[0].size
         env = self.points[0].env
         narrowest = (self.options["narrowest"] if rows * self.cfg.episodes >= NARROW_FROM
@@ -129,13 +129,13 @@ class _Program:
                self.options["lanes"], narrowest)
         if key in cache:
             return cache[key], 0.0
-        jobs = self.job_arrays(self.jobs[:1], rows, cache)[0]
+        jobs, _, map_seconds = self.job_arrays(self.jobs[:1], rows, cache)
         cache[key], seconds = pool.compile_pool(
             jobs, self.agent, self.cfg.episodes, height, width,
             dynamic=self.points[0].signature[-1], generator=env["generator"],
             max_attempts=env["max_attempts"], report=True, lanes=self.options["lanes"],
             narrowest=narrowest)
-        return cache[key], seconds
+        return cache[key], seconds + map_seconds
 
 
 @functools.partial(jax.jit, static_argnames=("height", "width", "generator", "max_attempts",
@@ -309,8 +309,9 @@ def run(cfg: configs.Config, out=None, *, on_progress: Callable | None = None,
     options = dict(lanes=lanes, narrowest=narrowest,
                    chunk_jobs=chunk_jobs or CHUNK_LANES * lanes)
     total = len(cfg.points()) * cfg.trials
-    started, run_wall = time.perf_counter(), 0.0
+    started = time.perf_counter()
     compile_by_worker: dict[int, float] = {}
+    run_by_worker: dict[int, float] = {}
     steps_run = 0
     kept: dict = {}
     chunk_results: list[dict] = []
@@ -342,14 +343,14 @@ def run(cfg: configs.Config, out=None, *, on_progress: Callable | None = None,
                         raise ValueError(f"results: {path} belongs to another sweep; "
                                          f"remove {out} or choose another --out")
                     chunk_results.append(saved)
-            began = time.perf_counter()
             for task, saved, seconds, worker in runner.run(tasks, report):
                 running.pop(task.path, None)
                 chunk_results.append(saved)
                 compile_by_worker[worker] = compile_by_worker.get(worker, 0.0) + seconds
+                run_by_worker[worker] = (run_by_worker.get(worker, 0.0)
+                                         + float(saved["seconds"]))
                 steps_run += int(saved["useful_steps"])
                 report()
-            run_wall += time.perf_counter() - began
             if entry["keep"] == "best":
                 kept = _keep_best(kept, entry["param"], points, chunk_results)
     except BaseException:
@@ -363,10 +364,12 @@ def run(cfg: configs.Config, out=None, *, on_progress: Callable | None = None,
     for saved in chunk_results:
         steps[saved["point"], saved["trial"]] = saved["steps"]
         optimal[saved["point"], saved["trial"]] = saved["optimal"]
+    # Workers compile and run side by side: the seconds on the critical path.
     compile_s = max(compile_by_worker.values(), default=0.0)
     _write(out, cfg, points, steps, optimal, dict(
         wall_s=time.perf_counter() - started, compile_s=compile_s,
-        run_s=max(run_wall - compile_s, 0.0), workers=runner.workers, steps_run=steps_run,
+        run_s=max(run_by_worker.values(), default=0.0), workers=runner.workers,
+        steps_run=steps_run,
         agent_steps=sum(int(s["useful_steps"]) for s in chunk_results),
         lane_steps=sum(float(s["lane_steps"]) for s in chunk_results)))
     return out
