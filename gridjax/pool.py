@@ -34,11 +34,14 @@ and compile faster."""
 
 class Jobs(NamedTuple):
     """The trials of a pool, one row each: the trial's key, its parameters and its first
-    map (int8[J, H, W])."""
+    map (int8[J, H, W]); optionally ``agent_state``, the learner state (its value tables,
+    leaves [J, ...]) each trial starts from instead of InitAgent's fresh one (see
+    :meth:`Trial.begin`). ``None``, the default, starts every trial fresh."""
     key: jax.Array
     agent_params: object
     env_params: EnvParams
     grid: jax.Array
+    agent_state: object = None
 
 
 class PoolResult(NamedTuple):
@@ -124,7 +127,7 @@ class _Program:
         """Lanes begun for ``job`` (int32[k]); those not ``active`` idle."""
         row = _take(jobs, jnp.maximum(job, 0))
         lanes = jax.vmap(self.trial.begin)(row.key, row.grid, row.agent_params,
-                                           row.env_params)
+                                           row.env_params, row.agent_state)
         return self._idle_unless(lanes, active)
 
     def _idle_unless(self, lanes: Lane, live) -> Lane:

@@ -8,6 +8,7 @@ import numpy as np
 
 from gridjax import agents, maps, pool
 from gridjax.env import EnvParams
+from gridjax.trial import Trial
 
 AGENT = agents.make("qlambda", epsilon=0.1)
 EPISODES = 3
@@ -65,3 +66,33 @@ def test_lane_widths():
     assert pool.lane_widths(128, 40, 16) == (40, 16)
     assert pool.lane_widths(128, 40) == (40,)
     assert pool.lane_widths(128, 10, 16) == (10,)
+
+
+def test_a_job_with_an_agent_state_runs_as_a_trial_begun_from_it():
+    """A job's ``agent_state`` (here each job's tables after a first trial) is where its
+    trial starts: the pool gives what ``Trial.begin(..., agent_state=...)`` followed by
+    the trial alone gives, and not what a fresh start gives (jobs without an agent state,
+    as in the tests above)."""
+    first = jobs(5, seed=3)
+    trained = pool.run_pool(first, AGENT, EPISODES, 8, 8, dynamic=False, keep_final=True)
+    again = first._replace(key=jax.random.split(jax.random.key(9), 5),
+                           agent_state=trained.agent)
+    out = pool.run_pool(again, AGENT, EPISODES, 8, 8, dynamic=False, lanes=3, narrowest=2,
+                        keep_final=True)
+    trial = Trial(AGENT, EPISODES, 8, 8, dynamic=False)
+
+    def alone(job):
+        lane = trial.begin(job.key, job.grid, job.agent_params, job.env_params,
+                           agent_state=job.agent_state)
+        step = lambda lane: jax.lax.cond(lane.waiting, trial.next_episode, lambda x: x,
+                                         trial.step(lane))
+        return trial.finish(jax.lax.while_loop(trial.running, step, lane))
+
+    expected = jax.jit(jax.vmap(alone))(again)
+    np.testing.assert_array_equal(np.asarray(out.steps), np.asarray(expected.steps))
+    # The tables agree to rounding: the two programs are compiled differently.
+    np.testing.assert_allclose(np.asarray(out.agent.q), np.asarray(expected.agent.q),
+                               rtol=1e-5, atol=1e-6)
+    fresh = pool.run_pool(again._replace(agent_state=None), AGENT, EPISODES, 8, 8,
+                          dynamic=False, lanes=3, narrowest=2)
+    assert not np.array_equal(np.asarray(fresh.steps), np.asarray(out.steps))
