@@ -43,8 +43,8 @@ by lowering their values as it goes, which α = 0 forbids.
 Randomness: each (pair, agent, evaluation episode) has one key, shared by the four
 conditions, so they are compared on common random numbers. Each evaluation episode is a
 trial of one episode from the given tables (episodes are independent given the tables,
-since nothing is learnt), run on a batch of lanes that take the next episode when theirs
-ends (:func:`evaluate_jobs`); its result depends only on its key, map and tables.
+since nothing is learnt), a job of a :mod:`gridjax.pool` (:func:`evaluate_pairs`); its
+result depends only on its key, map and tables.
 
 Statistics: the unit is the pair (its two maps and agents are drawn together). Per pair and
 condition, the mean steps per evaluation episode over both agents and all episodes; then
@@ -73,7 +73,6 @@ from gridjax import agents, maps, metrics, pool, results
 from gridjax.agents import Agent
 from gridjax.agents.hierarchical import HQState
 from gridjax.env import EnvParams, GridWorld
-from gridjax.trial import Lane, Trial
 from gridjax.validation import check_range
 
 CONDITIONS = ("own", "swapped", "untrained_low", "untrained")
@@ -96,8 +95,7 @@ DEFAULT_PAIRS = {("described", "goal_block"): 32, ("thesis", "goal_block"): 16,
 minutes on two cores at the thesis's size. Fewer where episodes often run to the
 5000-step cap: the thesis variant's HQ is stuck in most of them, and ending at the goal
 cell, which the high level cannot see inside the goal's block, is harder for both."""
-DEFAULT_LANES = 256
-REPORT_EVERY = 4096
+DEFAULT_LANES = pool.DEFAULT_LANES
 RESULTS_DIR = Path("reproduction/results/transfer")
 
 
@@ -197,134 +195,6 @@ def agent_state(learner, high_q, low_q) -> HQState:
                    position=jnp.zeros(2, jnp.int32), action=jnp.int32(0))
 
 
-def run_episode(trial: Trial, key, grid, state, agent_params, env_params: EnvParams) -> Lane:
-    """One evaluation episode from ``state`` (a learner's state) on ``grid``: the trial
-    of one episode (``trial.n_episodes`` must be 1) run to its end; returns the final lane.
-    Pure and jittable; this is the plain version of :func:`evaluate_jobs`, one lane at a
-    time (vmapping it works, but selects every lane's whole state at each step)."""
-    lane = trial.begin(key, grid, agent_params, env_params, agent_state=state)
-    return jax.lax.while_loop(trial.running, trial.step, lane)
-
-
-def episode_outcome(trial: Trial, lane: Lane):
-    """``(steps, capped)`` of a finished one-episode lane: the steps as the trial counts
-    them, and whether the episode was cut off rather than ended at the goal (block)."""
-    return lane.steps[0], ~trial.agent.episode_over(lane.env)
-
-
-class Evaluation(NamedTuple):
-    """steps: int32[J], each job's steps; capped: bool[J]; useful_steps: uint32, the agent
-    steps taken; lane_steps: float32, lane-steps computed (their ratio is the lane
-    utilisation)."""
-    steps: jax.Array
-    capped: jax.Array
-    useful_steps: jax.Array
-    lane_steps: jax.Array
-
-
-_progress_sink: list[Callable] = []
-
-
-def _report(done, useful_steps):
-    for sink in _progress_sink:
-        sink(int(done), int(useful_steps))
-
-
-def evaluate_jobs(keys, subject, grids, high_q, low_q, agent_params, env_params: EnvParams,
-                  *, agent_kind: Agent, height: int, width: int, lanes: int = DEFAULT_LANES,
-                  report: bool = False) -> Evaluation:
-    """Run one evaluation episode per job on ``lanes`` lanes, each lane taking the next job
-    when its episode ends. Job j starts from the tables of subject ``subject[j]``
-    (``grids[s]``: int8[H, W], ``high_q[s]``, ``low_q[s]``) with key ``keys[j]``; all jobs
-    share ``agent_params`` (α = 0 for an evaluation) and ``env_params``. ``agent_kind``
-    gives the agent's kind and options (its params are not used). Pure and jittable (see
-    :data:`evaluate`); a job's result is that of :func:`run_episode` alone, whatever the
-    lane count. With ``report``, progress goes to the sinks of :class:`reporting`."""
-    trial = Trial(agent_kind, 1, height, width, dynamic=False)
-    learner = trial.learner
-    n_jobs = keys.shape[0]
-    width_ = max(1, min(lanes, n_jobs))
-    slots = min(width_, 4 + width_ // 16)
-
-    def begin(job):
-        live = job < n_jobs
-        j = jnp.minimum(job, n_jobs - 1)
-        s = subject[j]
-        state = agent_state(learner, high_q[s], low_q[s])
-        lane = trial.begin(keys[j], grids[s], agent_params, env_params, agent_state=state)
-        return lane._replace(episode=jnp.where(live, lane.episode, 1))
-
-    first = jnp.arange(width_)
-    init = dict(lanes=jax.vmap(begin)(first), job=jnp.where(first < n_jobs, first, -1),
-                next_job=jnp.int32(width_), steps=jnp.zeros(n_jobs, jnp.int32),
-                capped=jnp.zeros(n_jobs, bool), useful=jnp.uint32(0),
-                done=jnp.int32(0), iteration=jnp.int32(0))
-
-    def hand_in(carry):
-        lanes_, job = carry["lanes"], carry["job"]
-        ended = (job >= 0) & ~jax.vmap(trial.running)(lanes_)
-        (chosen,) = jnp.nonzero(ended, size=slots, fill_value=width_)
-        valid = chosen < width_
-        taken = jax.tree_util.tree_map(lambda x: x[jnp.minimum(chosen, width_ - 1)], lanes_)
-        steps, capped = jax.vmap(lambda lane: episode_outcome(trial, lane))(taken)
-        target = jnp.where(valid, job[jnp.minimum(chosen, width_ - 1)], n_jobs)
-        new_job = carry["next_job"] + jnp.cumsum(valid, dtype=jnp.int32) - 1
-        fresh = jax.vmap(begin)(jnp.where(valid, new_job, n_jobs))
-        lanes_ = jax.tree_util.tree_map(lambda x, y: x.at[chosen].set(y, mode="drop"),
-                                        lanes_, fresh)
-        gets = valid & (new_job < n_jobs)
-        return dict(carry, lanes=lanes_,
-                    job=job.at[chosen].set(jnp.where(gets, new_job, -1), mode="drop"),
-                    next_job=carry["next_job"] + valid.sum(dtype=jnp.int32),
-                    steps=carry["steps"].at[target].set(steps, mode="drop"),
-                    capped=carry["capped"].at[target].set(capped, mode="drop"),
-                    useful=carry["useful"] + jnp.where(valid, steps, 0).sum(
-                        dtype=jnp.uint32),
-                    done=carry["done"] + valid.sum(dtype=jnp.int32))
-
-    def body(carry):
-        lanes_ = jax.vmap(trial.step)(carry["lanes"])
-        carry = dict(carry, lanes=lanes_, iteration=carry["iteration"] + 1)
-        ended = (carry["job"] >= 0) & ~jax.vmap(trial.running)(lanes_)
-        carry = jax.lax.cond(ended.any(), hand_in, lambda c: c, carry)
-        if report:
-            jax.lax.cond(carry["iteration"] % REPORT_EVERY == 0,
-                         lambda: jax.debug.callback(_report, carry["done"], carry["useful"]),
-                         lambda: None)
-        return carry
-
-    carry = jax.lax.while_loop(lambda c: (c["job"] >= 0).any(), body, init)
-    return Evaluation(carry["steps"], carry["capped"], carry["useful"],
-                      carry["iteration"].astype(jnp.float32) * width_)
-
-
-evaluate = jax.jit(evaluate_jobs, static_argnames=("agent_kind", "height", "width", "lanes",
-                                                    "report"),
-                   compiler_options=pool.COMPILER_OPTIONS)
-""":func:`evaluate_jobs`, jit-compiled once per agent kind, map size, lane count and job
-count, with the pool's XLA options."""
-
-
-class reporting:
-    """``with transfer.reporting(fn):`` calls ``fn(episodes_done, agent_steps)`` from
-    inside evaluations run meanwhile with ``report=True``."""
-
-    def __init__(self, sink: Callable):
-        self.sink = sink
-
-    def __enter__(self):
-        _progress_sink.append(self.sink)
-        return self
-
-    def __exit__(self, *exc):
-        _progress_sink.remove(self.sink)
-
-
-def kind_of(agent: Agent) -> Agent:
-    """``agent`` without its parameters: the static part a compiled program is keyed by."""
-    return Agent(agent.name, agent.variant, None, agent.options, agent.capacities)
-
-
 # ------------------------------------------------------------------------------- driver
 
 def _root(settings: Settings, stream: int):
@@ -397,42 +267,59 @@ def train(settings: Settings, grids, on_progress: Callable | None = None,
                     int(result.useful_steps))
 
 
-def eval_jobs(settings: Settings, grids, high_q, low_q) -> dict:
-    """The arguments of :func:`evaluate_jobs` for every pair, agent, condition and
-    evaluation episode, in that order (job ``((p·2 + s)·C + c)·K + e``): one subject per
-    (pair, agent, condition) with its map and tables (:func:`condition_tables`), and one key
-    per (pair, agent, episode) shared by the conditions. ``grids``: [P, 2, H, W];
-    ``high_q``: [P, 2, high states·4] and ``low_q``: [P, 2, features·4], the trained
-    tables; agent (p, s)'s partner is (p, 1 − s)."""
+def eval_jobs(settings: Settings, grids, high_q, low_q) -> pool.Jobs:
+    """The pool's jobs for every pair, agent, condition and evaluation episode, in that
+    order (job ``((p·2 + s)·C + c)·K + e``): each a trial of one episode on its agent's map,
+    starting from the tables of its condition (:func:`condition_tables`), with the
+    evaluated agent's parameters and one key per (pair, agent, episode) shared by the
+    conditions. ``grids``: [P, 2, H, W]; ``high_q``: [P, 2, high states·4] and ``low_q``:
+    [P, 2, features·4], the trained tables; agent (p, s)'s partner is (p, 1 − s)."""
     P, K, C = settings.pairs, settings.eval_episodes, len(CONDITIONS)
+    n = P * 2 * C * K
+    agent = settings.eval_agent()
+    learner = agent.learner(settings.size, settings.size)
     high_q, low_q = jnp.asarray(high_q), jnp.asarray(low_q)
     per_agent = jax.vmap(condition_tables, in_axes=(None, None, None, 0))
     over_agents = jax.vmap(jax.vmap(per_agent, in_axes=(0, 0, 0, None)),
                            in_axes=(0, 0, 0, None))
-    high, low = over_agents(high_q, low_q, low_q[:, ::-1], jnp.arange(C))
-    grids = jnp.asarray(grids).reshape((P * 2,) + np.shape(grids)[2:])
-    return dict(keys=jnp.broadcast_to(eval_keys(settings)[:, :, None], (P, 2, C, K)).reshape(-1),
-                subject=jnp.repeat(jnp.arange(P * 2 * C, dtype=jnp.int32), K),
-                grids=jnp.repeat(grids, C, axis=0), high_q=high.reshape(P * 2 * C, -1),
-                low_q=low.reshape(P * 2 * C, -1))
+    high, low = over_agents(high_q, low_q, low_q[:, ::-1], jnp.arange(C))  # [P, 2, C, ·]
+    per_job = lambda x: jnp.broadcast_to(x[:, :, :, None], (P, 2, C, K) + x.shape[3:]
+                                         ).reshape((n,) + x.shape[3:])  # x: [P, 2, C, ...]
+    keys = jnp.broadcast_to(eval_keys(settings)[:, :, None], (P, 2, C, K)).reshape(n)
+    grids = jnp.asarray(grids)
+    grids = jnp.broadcast_to(grids[:, :, None, None], (P, 2, C, K) + grids.shape[2:])
+    broadcast = lambda tree: jax.tree_util.tree_map(
+        lambda x: jnp.broadcast_to(x, (n,) + jnp.shape(x)), tree)
+    return pool.Jobs(keys, broadcast(agent.params), broadcast(settings.env_params()),
+                     grids.reshape((n,) + grids.shape[4:]),
+                     jax.vmap(functools.partial(agent_state, learner))(per_job(high),
+                                                                       per_job(low)))
 
 
 def evaluate_pairs(settings: Settings, grids, high_q, low_q,
                    on_progress: Callable | None = None, lanes: int = DEFAULT_LANES):
     """Step 3 of §5.3 for every pair, agent and condition (see :func:`eval_jobs` for the
     arguments): ``(steps int32[P, 2, C, K], capped bool[P, 2, C, K], useful_steps,
-    lane_steps)``. ``on_progress(episodes_done, agent_steps)`` is called every few
-    thousand steps."""
+    lane_steps)``, run as a pool of one-episode trials. ``on_progress(episodes_done,
+    agent_steps)`` is called every few thousand steps.
+
+    The pool runs each episode with a cap one step later: the steps up to the cap are the
+    same (the cap enters only the truncation test), and an episode still going at the cap
+    takes one step more. So an episode is capped exactly when it ran past ``settings.cap``,
+    and counted as ``settings.cap`` steps; one that reaches the goal on the cap's own step
+    is not capped. Only the extra steps are computed, never the episodes' final states."""
     shape = (settings.pairs, 2, len(CONDITIONS), settings.eval_episodes)
     agent = settings.eval_agent()
-    with reporting(on_progress or (lambda *_: None)):
-        out = evaluate(**eval_jobs(settings, grids, high_q, low_q),
-                       agent_params=agent.params, env_params=settings.env_params(),
-                       agent_kind=kind_of(agent), height=settings.size, width=settings.size,
-                       lanes=lanes, report=on_progress is not None)
+    jobs = eval_jobs(settings, grids, high_q, low_q)
+    jobs = jobs._replace(env_params=jobs.env_params.replace(
+        max_steps=jobs.env_params.max_steps + 1))
+    with pool.reporting(on_progress or (lambda *_: None)):
+        out = pool.run_pool(jobs, agent, 1, settings.size, settings.size, dynamic=False,
+                            lanes=lanes, report=on_progress is not None)
         steps = np.asarray(out.steps).reshape(shape)
-    return (steps, np.asarray(out.capped).reshape(shape), int(out.useful_steps),
-            float(out.lane_steps))
+    capped = steps > settings.cap
+    return (np.minimum(steps, settings.cap), capped,
+            int(out.useful_steps) - int(capped.sum()), float(out.lane_steps))
 
 
 # -------------------------------------------------------------------------- statistics

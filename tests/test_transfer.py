@@ -3,7 +3,6 @@ as they are, swapping is exact, the evaluation of the own tables is the trained 
 the summary is what the raw arrays give, and bad input is named. One tiny experiment
 (3 pairs of 10x10 maps) serves every test, so each program compiles once."""
 
-import functools
 import json
 import re
 
@@ -13,16 +12,29 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from gridjax import cli, maps, results, transfer
+from gridjax import cli, maps, pool, results, transfer
 from gridjax.metrics import Z_95
 from gridjax.trial import Trial
 
 SETTINGS = transfer.Settings(pairs=3, train_episodes=10, eval_episodes=3, size=10,
                              max_steps=200)
 EVAL = SETTINGS.eval_agent()
-TRIAL = Trial(transfer.kind_of(EVAL), 1, SETTINGS.size, SETTINGS.size, dynamic=False)
-RUN = jax.jit(transfer.run_episode, static_argnums=0)
+TRIAL = Trial(EVAL, 1, SETTINGS.size, SETTINGS.size, dynamic=False)
 OWN, SWAPPED = transfer.OWN, transfer.SWAPPED
+
+
+@jax.jit
+def RUN(key, grid, state, agent_params, env_params):
+    """The plain evaluation episode, one lane alone: a trial of one episode begun from
+    ``state`` (a learner's state) and run to its end; returns the final lane."""
+    lane = TRIAL.begin(key, grid, agent_params, env_params, agent_state=state)
+    return jax.lax.while_loop(TRIAL.running, TRIAL.step, lane)
+
+
+def outcome(lane):
+    """(steps, capped) of a finished one-episode lane: capped if it did not end at the
+    goal (block)."""
+    return lane.steps[0], ~TRIAL.agent.episode_over(lane.env)
 
 
 @pytest.fixture(scope="module")
@@ -47,13 +59,13 @@ def test_alpha_zero_evaluation_leaves_the_tables_unchanged(experiment):
     assert np.abs(np.asarray(state.low.q)).max() > 0  # trained tables, not zeros
     grid = experiment["grids"][0, 1]
     key = jax.random.key(3)
-    lane = RUN(TRIAL, key, grid, state, EVAL.params, SETTINGS.env_params())
+    lane = RUN(key, grid, state, EVAL.params, SETTINGS.env_params())
     assert int(lane.t) > 0
     np.testing.assert_array_equal(lane.agent.high.q, state.high.q)
     np.testing.assert_array_equal(lane.agent.low.q, state.low.q)
     # The same episode with learning on does change them: the check can fail.
     learning = SETTINGS.agent().params
-    lane = RUN(TRIAL, key, grid, state, learning, SETTINGS.env_params())
+    lane = RUN(key, grid, state, learning, SETTINGS.env_params())
     assert not np.array_equal(lane.agent.low.q, state.low.q)
 
 
@@ -84,20 +96,11 @@ def test_own_evaluation_is_the_trained_agent_evaluated_directly(experiment):
         for side in range(2):
             state = agent(trained, pair, side)
             for episode in range(SETTINGS.eval_episodes):
-                lane = RUN(TRIAL, keys[pair, side, episode], experiment["grids"][pair, side],
+                lane = RUN(keys[pair, side, episode], experiment["grids"][pair, side],
                            state, EVAL.params, SETTINGS.env_params())
-                steps, capped = transfer.episode_outcome(TRIAL, lane)
+                steps, capped = outcome(lane)
                 assert int(steps) == raw["steps"][pair, side, OWN, episode]
                 assert bool(capped) == raw["capped"][pair, side, OWN, episode]
-
-
-def test_run_episode_vmaps(experiment):
-    raw, trained = experiment["raw"], experiment["trained"]
-    run = jax.jit(jax.vmap(functools.partial(transfer.run_episode, TRIAL),
-                           in_axes=(0, None, None, None, None)))
-    lanes = run(transfer.eval_keys(SETTINGS)[2, 0], experiment["grids"][2, 0],
-                agent(trained, 2, 0), EVAL.params, SETTINGS.env_params())
-    np.testing.assert_array_equal(lanes.steps[:, 0], raw["steps"][2, 0, OWN])
 
 
 def test_a_low_level_swapped_with_an_identical_copy_changes_nothing(experiment):
@@ -123,24 +126,41 @@ def test_a_learning_evaluation_starts_each_episode_from_the_given_tables(experim
                                              saved["low_q"])
     keys = transfer.eval_keys(SETTINGS)
     for episode in range(SETTINGS.eval_episodes):
-        lane = RUN(TRIAL, keys[1, 0, episode], experiment["grids"][1, 0],
+        lane = RUN(keys[1, 0, episode], experiment["grids"][1, 0],
                    agent(trained, 1, 0), params, SETTINGS.env_params())
         assert int(lane.steps[0]) == steps[1, 0, OWN, episode]
 
 
 def test_evaluation_compiles_once_for_a_batch_and_lanes_do_not_matter(experiment):
-    run = jax.jit(chex.assert_max_traces(transfer.evaluate_jobs, n=1),
-                  static_argnames=("agent_kind", "height", "width", "lanes", "report"))
+    """The pool's program compiles once for every batch of the same shape (the tables are
+    data), and its results do not depend on the lane count."""
     saved, raw = experiment["saved"], experiment["raw"]
-    static = dict(agent_params=EVAL.params, env_params=SETTINGS.env_params(),
-                  agent_kind=TRIAL.agent, height=SETTINGS.size, width=SETTINGS.size, lanes=7)
+    run = lambda low: transfer.evaluate_pairs(SETTINGS, experiment["grids"],
+                                              saved["high_q"], low, lanes=7)
+    run(saved["low_q"])  # 7 lanes take the 72 jobs in turn
+    compiled = pool._run_jit._cache_size()
     for low in (saved["low_q"], saved["low_q"][:, ::-1]):  # own tables, then swapped
-        jobs = transfer.eval_jobs(SETTINGS, experiment["grids"], saved["high_q"], low)
-        out = run(**jobs, **static)  # 7 lanes take the 72 jobs in turn
-        steps = np.asarray(out.steps).reshape(raw["steps"].shape)
-        expected = raw["steps"] if low is saved["low_q"] else raw["steps"][:, :, [1, 0, 2, 3]]
-        np.testing.assert_array_equal(steps, expected)
-        assert int(out.useful_steps) == steps.sum() <= float(out.lane_steps)
+        steps, capped, useful_steps, lane_steps = run(low)
+        assert pool._run_jit._cache_size() == compiled
+        order = [0, 1, 2, 3] if low is saved["low_q"] else [1, 0, 2, 3]
+        np.testing.assert_array_equal(steps, raw["steps"][:, :, order])
+        np.testing.assert_array_equal(capped, raw["capped"][:, :, order])
+        assert useful_steps == steps.sum() <= lane_steps
+
+
+def test_an_episode_that_reaches_the_goal_on_the_caps_step_is_not_capped(experiment):
+    """With the cap set to an episode's length, that episode still ends at the goal; the
+    longer ones are cut off there (their steps up to the cap are the same)."""
+    saved, raw = experiment["saved"], experiment["raw"]
+    ended = np.where(raw["capped"], 0, raw["steps"])
+    cap = int(ended.max())
+    assert 1 < cap < SETTINGS.cap and (raw["steps"] > cap).any()
+    tight = transfer.Settings(**dict(SETTINGS.to_dict(), max_steps=cap))
+    steps, capped, useful_steps, _ = transfer.evaluate_pairs(
+        tight, experiment["grids"], saved["high_q"], saved["low_q"])
+    np.testing.assert_array_equal(steps, np.minimum(raw["steps"], cap))
+    np.testing.assert_array_equal(capped, raw["capped"] | (raw["steps"] > cap))
+    assert not capped[ended == cap].any() and useful_steps == steps.sum()
 
 
 def test_a_greedy_agent_that_loops_for_ever_is_cut_off_at_the_cap():
@@ -150,8 +170,8 @@ def test_a_greedy_agent_that_loops_for_ever_is_cut_off_at_the_cap():
     greedy = transfer.Settings(**dict(SETTINGS.to_dict(), greedy=True)).eval_agent()
     state = transfer.agent_state(TRIAL.learner, jnp.zeros(4 * 4), jnp.zeros(512 * 4))
     params = SETTINGS.env_params().replace(max_steps=60)
-    lane = RUN(TRIAL, jax.random.key(0), grid, state, greedy.params, params)
-    steps, capped = transfer.episode_outcome(TRIAL, lane)
+    lane = RUN(jax.random.key(0), grid, state, greedy.params, params)
+    steps, capped = outcome(lane)
     assert int(steps) == 60 and bool(capped)
     np.testing.assert_array_equal(lane.env.position, [0, 9])
     assert transfer.Settings(variant="thesis").cap == 5001 and SETTINGS.cap == 200
