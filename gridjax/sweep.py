@@ -114,11 +114,12 @@ class _Program:
         it (0 when already compiled)."""
         height, width = self.points[0].size
         env = self.points[0].env
-        key = (self.points[0].signature, self.agent.capacities, self.cfg.episodes, rows)
-        if key in cache:
-            return cache[key], 0.0
         narrowest = (self.options["narrowest"] if rows * self.cfg.episodes >= NARROW_FROM
                      else None)
+        key = (self.points[0].signature, self.agent.capacities, self.cfg.episodes, rows,
+               self.options["lanes"], narrowest)
+        if key in cache:
+            return cache[key], 0.0
         jobs = self.job_arrays(self.jobs[:1], rows, cache)[0]
         cache[key], seconds = pool.compile_pool(
             jobs, self.agent, self.cfg.episodes, height, width,
@@ -171,17 +172,19 @@ def _point_record(point: configs.Point) -> dict:
 
 def run(cfg: configs.Config, out=None, *, on_progress: Callable | None = None,
         lanes: int = DEFAULT_LANES, narrowest: int = DEFAULT_NARROWEST,
-        chunk_jobs: int | None = None) -> Path:
+        chunk_jobs: int | None = None, compiled: dict | None = None) -> Path:
     """Run ``cfg`` into ``out`` (default ``results/<name>``), resuming what a previous run
     of the same config left there. ``on_progress(trials_done, trials_total, agent_steps)``
-    is called from inside the compiled pools every few thousand steps. Returns the
-    directory."""
+    is called from inside the compiled pools every few thousand steps. ``compiled``: a dict
+    of compiled programs to reuse and add to, so that runs sharing one compile each
+    program once. Returns the directory."""
     out = Path(out) if out is not None else RESULTS_ROOT / cfg.name
     _claim(out, cfg)
     chunk_jobs = chunk_jobs or 8 * lanes
     options = dict(lanes=lanes, narrowest=narrowest)
     total = len(cfg.points()) * cfg.trials
-    done, steps_done, cache = 0, 0, {}
+    done, steps_done = 0, 0
+    cache = {} if compiled is None else compiled
     started, compile_s, run_s, lane_steps = time.perf_counter(), 0.0, 0.0, 0.0
     kept: dict = {}
     chunk_results: list[dict] = []
