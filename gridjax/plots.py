@@ -16,10 +16,16 @@ import numpy as np  # noqa: E402
 
 from gridjax import render, results  # noqa: E402
 
+LOG_SPAN = 20.0
 
-def metric_against(ax, rows: list[dict], param: str, metric: str = "average_time"):
+
+def metric_against(ax, rows: list[dict], param: str, metric: str = "average_time",
+                   optimal: bool = False):
     """``metric`` (with its 95 % interval when it has one) against ``param``, one line per
-    agent label; ``rows`` as :func:`results.summary_rows` makes them."""
+    agent label, and with ``optimal`` the mean optimal distance as a dashed line (the
+    thesis's comparison to optimal solutions, §5.2.3); ``rows`` as
+    :func:`results.summary_rows` makes them. A log scale when the values span more than
+    :data:`LOG_SPAN`."""
     for label in dict.fromkeys(row["label"] for row in rows):
         mine = sorted((row for row in rows if row["label"] == label),
                       key=lambda row: float(row[param]))
@@ -31,6 +37,15 @@ def metric_against(ax, rows: list[dict], param: str, metric: str = "average_time
             ax.errorbar(x, y, yerr=[low, high], marker="o", capsize=3, label=label)
         else:
             ax.plot(x, y, marker="o", label=label)
+    if optimal:
+        distances: dict = {}
+        for row in rows:
+            distances.setdefault(float(row[param]), []).append(float(row["optimal_distance"]))
+        x = sorted(distances)
+        ax.plot(x, [np.mean(distances[v]) for v in x], "k--", label="optimal distance")
+    values = [float(row[metric]) for row in rows]
+    if min(values) > 0 and max(values) > LOG_SPAN * min(values):
+        ax.set_yscale("log")
     ax.set_xlabel(param)
     ax.set_ylabel(metric.replace("_", " "))
     ax.legend(fontsize="small")
@@ -71,7 +86,7 @@ def write_all(out, points: list[dict], steps: np.ndarray, rows: list[dict]) -> l
             except (TypeError, ValueError):
                 continue  # a swept option (a name, a variant) has no axis
             figure, ax = plt.subplots(figsize=(6, 4))
-            metric_against(ax, group_rows, param)
+            metric_against(ax, group_rows, param, optimal=True)
             ax.set_title(f"group {group}: average time to completion")
             written.append(out / f"group{group}_{param.replace('.', '_')}.png")
             save(figure, written[-1])
