@@ -63,9 +63,12 @@ def workloads(scale: float) -> dict:
 
 
 def _table_6_1() -> dict:
+    """sweeps/table_6_1.toml with the listing's agent only: the table's 15 rows."""
     from gridjax import config
 
-    return config.load(ROOT / "sweeps" / "table_6_1.toml").raw
+    raw = config.load(ROOT / "sweeps" / "table_6_1.toml").raw
+    raw["agent"] = next(a for a in raw.pop("agents") if a["variant"] == "thesis")
+    return raw
 
 
 def run_workload(name: str, scale: float) -> dict:
