@@ -4,6 +4,8 @@
     gridjax show DIR          the summary as a table, beside the thesis's where it has one
     gridjax plot DIR          (re)draw the plots
     gridjax validate CONFIG   check a config without running it
+    gridjax reproduce [--out DIR] [--trials N] [--only NAME...]   every thesis result
+    gridjax report [DIR] [--output FILE]   REPRODUCTION.md from the results alone
     gridjax map ...           draw a random map
 """
 
@@ -82,14 +84,19 @@ class _Progress:
             self.bar.close()
 
 
-def _sweep(args) -> int:
+def _persistent_cache() -> None:
+    """Keep compiled programs across runs (unless a cache is set already)."""
     import jax
 
-    from gridjax import sweep
-
-    if not jax.config.jax_compilation_cache_dir:  # compiled programs kept across runs
+    if not jax.config.jax_compilation_cache_dir:
         jax.config.update("jax_compilation_cache_dir", str(CACHE_DIR))
         jax.config.update("jax_persistent_cache_min_compile_time_secs", 1.0)
+
+
+def _sweep(args) -> int:
+    from gridjax import sweep
+
+    _persistent_cache()
     cfgs = [_load(argparse.Namespace(**dict(vars(args), config=path)))
             for path in args.config]
     if args.out and len(cfgs) > 1:
@@ -109,18 +116,38 @@ def _sweep(args) -> int:
     return 0
 
 
+def _reproduce(args) -> int:
+    from gridjax import report, reproduce
+
+    _persistent_cache()
+    configs, transfer = reproduce.select(reproduce.thesis_configs(args.sweeps), args.only)
+    progress = _Progress(args.quiet)
+    announce = None if args.quiet else (lambda name: print(f"{name}: running", flush=True))
+    try:
+        reproduce.run(configs, args.out, trials=args.trials, transfer=transfer,
+                      on_start=announce, on_progress=progress, lanes=args.lanes)
+    finally:
+        progress.close()
+    print(f"report in {report.write(args.out, args.report)}")
+    return 0
+
+
+def _report(args) -> int:
+    from gridjax import report
+
+    print(report.write(args.directory, args.output))
+    return 0
+
+
 def _show(args) -> int:
-    from gridjax import results, thesis
+    from gridjax import report, results, thesis
 
     res = results.load(args.directory)
     swept = list(dict.fromkeys(path for p in res.points for path in p["values"]))
     table = res.config["config"].get("thesis")
     beside = [None] * len(res.points)
     if table in thesis.TABLES:
-        def parameters(point):
-            params = _agent_of(point).params
-            return lambda path: _lookup(params, path)
-        beside = thesis.beside(table, [parameters(p) for p in res.points])
+        beside = report.beside(table, res.points)
     header = ["point", "agent"] + [p.split(".", 1)[1] for p in swept] + [
         "avg time [95% CI]", "best (opt)", "eps to best", "capped"]
     if table in thesis.TABLES:
@@ -147,19 +174,6 @@ def _show(args) -> int:
     return 0
 
 
-def _agent_of(point: dict):
-    from gridjax import agents
-
-    spec = dict(point["agent"])
-    return agents.make(spec.pop("name"), **spec)
-
-
-def _lookup(params, path: str):
-    for key in path.split("."):
-        params = getattr(params, key)
-    return params
-
-
 def _plot(args) -> int:
     from gridjax import plots, results
 
@@ -170,6 +184,8 @@ def _plot(args) -> int:
 
 
 def build_parser() -> argparse.ArgumentParser:
+    from gridjax import report
+
     parser = argparse.ArgumentParser(
         prog="gridjax", description="Tabular reinforcement learning on gridworlds, in JAX.")
     parser.add_argument("--version", action="version", version=f"gridjax {gridjax.__version__}")
@@ -204,6 +220,34 @@ def build_parser() -> argparse.ArgumentParser:
                                            "its plots/ folder.")
     plot.add_argument("directory")
     plot.set_defaults(run=_plot)
+
+    again = commands.add_parser(
+        "reproduce", help="run every thesis result, then write REPRODUCTION.md",
+        description="Run every config of --sweeps that names a thesis result into "
+                    "--out/<name>/ (keeping finished results, continuing unfinished ones), "
+                    "the knowledge-transfer experiment where gridjax has one, then the "
+                    "report.")
+    again.add_argument("--out", default=str(report.RESULTS_DIR),
+                       help="results root (default reproduction/results)")
+    again.add_argument("--trials", type=int,
+                       help="trials per point (default: each config's, the thesis's 100)")
+    again.add_argument("--only", nargs="+", metavar="NAME",
+                       help="run only these configs (names in sweeps/, or 'transfer')")
+    again.add_argument("--sweeps", default="sweeps", help="config directory (default sweeps)")
+    again.add_argument("--report", default=str(report.OUTPUT),
+                       help="report file (default REPRODUCTION.md)")
+    again.add_argument("--lanes", type=int, default=128, help="lanes per batch (default 128)")
+    again.add_argument("--quiet", action="store_true", help="no progress output")
+    again.set_defaults(run=_reproduce)
+    write = commands.add_parser(
+        "report", help="write REPRODUCTION.md from the results directories",
+        description="Write the reproduction report from the results directories under "
+                    "DIRECTORY alone; a missing result is reported as not run.")
+    write.add_argument("directory", nargs="?", default=str(report.RESULTS_DIR),
+                       help="results root (default reproduction/results)")
+    write.add_argument("--output", default=str(report.OUTPUT),
+                       help="report file (default REPRODUCTION.md)")
+    write.set_defaults(run=_report)
 
     draw = commands.add_parser("map", help="draw a random map and print it",
                                description="Draw a random map (thesis A.2.2) and print it "

@@ -1,0 +1,88 @@
+"""Reproducing the thesis: every sweep config in ``sweeps/`` that names a thesis result (its
+``thesis`` key) run into ``reproduction/results/<name>/``, resuming what exists, then the
+knowledge-transfer experiment of §5.3 where ``gridjax.transfer`` provides one, then the
+report (:mod:`gridjax.report`).
+
+A finished results directory of the same config is kept as it is (its ``chunks/`` need not
+be there: they are not committed); an unfinished one is continued; one from another config
+(another ``--trials``, say) is an error naming it.
+"""
+
+from __future__ import annotations
+
+import importlib
+import importlib.util
+import json
+from pathlib import Path
+from typing import Callable
+
+from gridjax import config, report, sweep
+
+SWEEPS = Path("sweeps")
+TRANSFER = "transfer"
+"""The name of §5.3's experiment among the results (``--only transfer``)."""
+
+
+def thesis_configs(sweeps=SWEEPS) -> list[config.Config]:
+    """The configs of ``sweeps`` that name a thesis result, by name."""
+    found = [config.load(path) for path in sorted(Path(sweeps).glob("*.toml"))]
+    return [cfg for cfg in found if cfg.thesis]
+
+
+def select(configs: list[config.Config], only=None) -> tuple[list[config.Config], bool]:
+    """The configs named in ``only`` (all when None) and whether the transfer experiment
+    is among them; an unknown name is an error listing the names."""
+    if not only:
+        return configs, True
+    names = [cfg.name for cfg in configs] + [TRANSFER]
+    unknown = [name for name in only if name not in names]
+    if unknown:
+        raise ValueError(f"--only: {unknown[0]!r} is not one of {tuple(names)}")
+    return [cfg for cfg in configs if cfg.name in only], TRANSFER in only
+
+
+def finished(cfg: config.Config, out: Path) -> bool:
+    """Whether ``out`` holds the finished results of ``cfg``; an error if it holds those of
+    another config."""
+    record, manifest = out / "config.json", out / "manifest.json"
+    if not manifest.exists():
+        return False
+    if json.loads(record.read_text())["config"] != cfg.raw:
+        raise ValueError(f"results: {out} holds a finished sweep of another config (another "
+                         f"--trials?); remove it, or rerun with the settings it was run "
+                         f"with")
+    return True
+
+
+def run(configs: list[config.Config], out=report.RESULTS_DIR, *, trials: int | None = None,
+        transfer: bool = True, on_start: Callable | None = None,
+        on_progress: Callable | None = None, lanes: int = sweep.DEFAULT_LANES) -> list[Path]:
+    """Run each config into ``out/<name>`` (``trials`` per point if given), skipping the
+    finished, then §5.3's experiment if ``transfer`` and ``gridjax.transfer`` has
+    ``run_default(out_dir, trials=None)`` (given ``out/transfer``). ``on_start(name)`` is
+    called before each run. Returns the directories run or kept."""
+    out = Path(out)
+    compiled: dict = {}
+    done = []
+    for cfg in configs:
+        cfg = cfg.replace(trials=trials)
+        directory = out / cfg.name
+        if not finished(cfg, directory):
+            if on_start:
+                on_start(cfg.name)
+            sweep.run(cfg, directory, on_progress=on_progress, lanes=lanes,
+                      compiled=compiled)
+        done.append(directory)
+    runner = _transfer_runner() if transfer else None
+    if runner is not None:
+        if on_start:
+            on_start(TRANSFER)
+        runner(out / TRANSFER, trials=trials)
+        done.append(out / TRANSFER)
+    return done
+
+
+def _transfer_runner():
+    if importlib.util.find_spec("gridjax.transfer") is None:
+        return None
+    return getattr(importlib.import_module("gridjax.transfer"), "run_default", None)
