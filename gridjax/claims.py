@@ -41,7 +41,8 @@ RULES = {
                 "significantly in the claimed direction (its 95 % interval excludes no "
                 "difference) and agrees in size: the claimed value lies in the interval, "
                 f"or the estimate is within a factor {MAGNITUDE_FACTOR:g} of it. A direction "
-                "claim (a trend, a slow-down): the interval excludes no difference, in the "
+                "claim (a trend: the speed-up at the smallest value over that at the "
+                "largest; a slow-down): the interval excludes no difference, in the "
                 "claimed direction. A best-value claim: the thesis's value has the least "
                 "average time to completion.",
     TIED: "a best-value claim whose value is not the least, but whose 95 % interval of "
@@ -108,9 +109,10 @@ def magnitude_verdict(estimate: float, low: float, high: float, claimed: float,
     return OPPOSITE if high < null else NOT_REPRODUCED
 
 
-def direction_verdict(low: float, high: float) -> str:
-    """The verdict on a claimed positive effect from its 95 % interval."""
-    return REPRODUCED if low > 0 else OPPOSITE if high < 0 else NOT_REPRODUCED
+def direction_verdict(low: float, high: float, null: float = 0.0) -> str:
+    """The verdict on a claimed effect above ``null`` (its absence) from its 95 %
+    interval."""
+    return REPRODUCED if low > null else OPPOSITE if high < null else NOT_REPRODUCED
 
 
 def best_verdict(claimed_is_best: bool, low: float) -> str:
@@ -303,12 +305,14 @@ def _compare(claim: Claim, mine: dict, theirs: dict):
 
 
 def _trend(mine: dict, theirs: dict):
-    """The improvement at the smallest value minus that at the largest."""
+    """The speed-up over the baseline (T_baseline / T_agent) at the smallest value over
+    that at the largest: above 1 when the advantage grows toward the smallest."""
     common = sorted((v for v in mine if _lookup(theirs, v) is not None), key=float)
     if len(common) < 2:
         return None
     first, last = common[0], common[-1]
     samples = [mine[first], _lookup(theirs, first), mine[last], _lookup(theirs, last)]
-    interval = bootstrap(samples, lambda m: _improvement(m[:2]) - _improvement(m[2:]))
+    speed_up = lambda a, b: np.asarray(b) / np.asarray(a)
+    interval = bootstrap(samples, lambda m: speed_up(*m[:2]) / speed_up(*m[2:]))
     return (interval, (first, last), min(map(len, samples)),
-            direction_verdict(*interval[1:]))
+            direction_verdict(*interval[1:], null=1.0))

@@ -308,16 +308,22 @@ def _measured(claim, m: claims.Measurement) -> str:
                                     f"{m.high * scale:+.1f}]")
     where = f"{_symbol(claim.param)} {m.where}"
     if claim.kind == "best":
-        return (f"best {_symbol(claim.param)} = {m.where:g}; {claim.value:g} is "
-                f"{interval(1, ' steps')} slower (n = {m.trials})")
+        best = f"best {_symbol(claim.param)} = {m.where:g}"
+        if abs(m.where - claim.value) < 1e-9:
+            return f"{best}, as claimed (n = {m.trials})"
+        return (f"{best}; {claim.value:g} is {interval(1, ' steps')} slower "
+                f"(n = {m.trials})")
+    if claim.kind == "worse":
+        return (f"{interval(100, ' %')} slower at {where} than at {claim.versus:g} "
+                f"(n = {m.trials})")
     if claim.kind == "ratio":
         return (f"{m.estimate:.2f}× [{m.low:.2f}, {m.high:.2f}] at {where} "
                 f"(n = {m.trials})")
     if claim.kind == "trend":
         first, last = m.where
-        return (f"improvement at {_symbol(claim.param)} {first} minus at {last}: "
-                f"{interval(100, ' points')} (n = {m.trials})")
-    return f"{interval(100, ' %')} at {where} (n = {m.trials})"
+        return (f"speed-up at {_symbol(claim.param)} {first} over that at {last}: "
+                f"{m.estimate:.2f}× [{m.low:.2f}, {m.high:.2f}] (n = {m.trials})")
+    return f"improvement {interval(100, ' %')} at {where} (n = {m.trials})"
 
 
 def _claim_text(outcome: claims.Outcome) -> str:

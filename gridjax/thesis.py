@@ -136,8 +136,9 @@ CLAIM_KINDS = {
                    "(1 - T_agent / T_baseline); ``at`` = \"best\": where that share is largest",
     "ratio": "the baseline's time over ``agent``'s (T_baseline / T_agent) is ``value`` at "
              "``param`` = ``at``",
-    "trend": "``agent``'s improvement over ``baseline`` grows toward the smallest ``param``: "
-             "it is larger at the smallest value than at the largest",
+    "trend": "``agent``'s advantage over ``baseline`` grows toward the smallest ``param``: "
+             "its speed-up (T_baseline / T_agent) is larger at the smallest value than at "
+             "the largest",
     "worse": "``agent`` at ``param`` = ``at`` takes longer than at ``param`` = ``versus``",
 }
 
