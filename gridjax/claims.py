@@ -5,8 +5,8 @@ with a 95 % bootstrap interval over trials, and a verdict by a rule stated in
 :data:`RULES`.
 
 Time to completion is a trial's mean steps per episode (§6.1.1); a claim about agent A
-against a baseline B compares A with the B of the same variant. Points of one results
-directory that share a trial index share its map (``maps = "per_trial"``), so trials are
+against a baseline B compares A with the B of the same variant. Agents at one setting whose
+trials share an index start on the same map (``maps = "per_trial"``), so trials are
 resampled in pairs.
 """
 
@@ -37,22 +37,21 @@ RESAMPLES = 2000
 MAGNITUDE_FACTOR = 2.0
 
 RULES = {
-    REPRODUCED: "a magnitude claim (an improvement share or a ratio): the measurement is "
-                "significantly in the claimed direction (its 95 % interval excludes no "
-                "difference) and agrees in size: the claimed value lies in the interval, "
-                f"or the estimate is within a factor {MAGNITUDE_FACTOR:g} of it. A direction "
-                "claim (a trend: the speed-up at the smallest value over that at the "
-                "largest; a slow-down): the interval excludes no difference, in the "
-                "claimed direction. A best-value claim: the thesis's value has the least "
-                "average time to completion.",
+    REPRODUCED: "a magnitude claim (an improvement share or a ratio): the 95 % interval lies "
+                "wholly on the claimed side of no effect and the size agrees: the claimed "
+                f"value lies in the interval, or the estimate is within a factor "
+                f"{MAGNITUDE_FACTOR:g} of it. A direction claim (a trend: the speed-up at "
+                "the smallest value over that at the largest; a slow-down): the interval "
+                "lies wholly on the claimed side of no effect. A best-value claim: the "
+                "thesis's value has the least average time to completion.",
     TIED: "a best-value claim whose value is not the least, but whose 95 % interval of "
           "the difference to the least includes zero.",
     DIRECTION: "a magnitude claim significantly in the claimed direction whose size "
                "disagrees (the claimed value is outside the interval and more than a factor "
                f"{MAGNITUDE_FACTOR:g} from the estimate).",
-    NOT_REPRODUCED: "the interval includes no difference (a magnitude or direction claim), "
-                    "or the thesis's best value is significantly slower than the least.",
-    OPPOSITE: "the interval lies wholly on the other side of no difference.",
+    NOT_REPRODUCED: "the interval includes no effect (a magnitude or direction claim), or "
+                    "the thesis's best value is significantly slower than the least.",
+    OPPOSITE: "the interval lies wholly on the other side of no effect.",
     ONLY_TERMINATION: "the claim holds (reproduced or within noise) for every agent with "
                       "the thesis's termination rule and for none with the other rule.",
     ONLY_THESIS: "the claim holds for every agent of the listing's variant and for none "

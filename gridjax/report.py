@@ -146,8 +146,9 @@ def _rules() -> str:
     lines = ["## How a verdict is decided", "",
              "A claim is measured for every agent of its kind in the result's directory "
              "(against the baseline of the same variant), with a 95 % percentile bootstrap "
-             f"interval ({claims.RESAMPLES} resamples of the trials, paired: trial i of "
-             "every point of a config runs on the same first map). Time to completion is a "
+             f"interval ({claims.RESAMPLES} resamples of the trials, paired by trial "
+             "index: with maps = \"per_trial\" trial i of every agent at one setting starts "
+             "on the same map). Time to completion is a "
              "trial's mean steps per episode. An improvement is 1 − T_agent / T_baseline; a "
              "ratio T_baseline / T_agent.", ""]
     lines += [f"- **{verdict}**: {rule}" for verdict, rule in claims.RULES.items()]
