@@ -121,13 +121,25 @@ def _reproduce(args) -> int:
 
     _persistent_cache()
     configs, transfer = reproduce.select(reproduce.thesis_configs(args.sweeps), args.only)
-    progress = _Progress(args.quiet)
-    announce = None if args.quiet else (lambda name: print(f"{name}: running", flush=True))
+    if transfer and reproduce.transfer_runner() is None and not args.quiet:
+        print("transfer: this gridjax has no transfer experiment; not run", flush=True)
+    shown: list[_Progress] = []
+
+    def start(name: str) -> _Progress:
+        """A progress display of its own for each result."""
+        for progress in shown:
+            progress.close()
+        if not args.quiet:
+            print(f"{name}: running", flush=True)
+        shown[:] = [_Progress(args.quiet)]
+        return shown[0]
+
     try:
         reproduce.run(configs, args.out, trials=args.trials, transfer=transfer,
-                      on_start=announce, on_progress=progress, lanes=args.lanes)
+                      on_start=start, lanes=args.lanes)
     finally:
-        progress.close()
+        for progress in shown:
+            progress.close()
     print(f"report in {report.write(args.out, args.report)}")
     return 0
 

@@ -1,7 +1,7 @@
 """Reproducing the thesis: every sweep config in ``sweeps/`` that names a thesis result (its
 ``thesis`` key) run into ``reproduction/results/<name>/``, resuming what exists, then the
-knowledge-transfer experiment of §5.3 where ``gridjax.transfer`` provides one, then the
-report (:mod:`gridjax.report`).
+knowledge-transfer experiment of §5.3 where ``gridjax.transfer`` provides one; ``gridjax
+reproduce`` then writes the report (:mod:`gridjax.report`).
 
 A finished results directory of the same config is kept as it is (its ``chunks/`` need not
 be there: they are not committed); an unfinished one is continued; one from another config
@@ -56,11 +56,12 @@ def finished(cfg: config.Config, out: Path) -> bool:
 
 def run(configs: list[config.Config], out=report.RESULTS_DIR, *, trials: int | None = None,
         transfer: bool = True, on_start: Callable | None = None,
-        on_progress: Callable | None = None, lanes: int = sweep.DEFAULT_LANES) -> list[Path]:
+        lanes: int = sweep.DEFAULT_LANES) -> list[Path]:
     """Run each config into ``out/<name>`` (``trials`` per point if given), skipping the
     finished, then §5.3's experiment if ``transfer`` and ``gridjax.transfer`` has
     ``run_default(out_dir, trials=None)`` (given ``out/transfer``). ``on_start(name)`` is
-    called before each run. Returns the directories run or kept."""
+    called before each run and may return the run's ``on_progress`` (see
+    :func:`gridjax.sweep.run`). Returns the directories run or kept."""
     out = Path(out)
     compiled: dict = {}
     done = []
@@ -68,12 +69,10 @@ def run(configs: list[config.Config], out=report.RESULTS_DIR, *, trials: int | N
         cfg = cfg.replace(trials=trials)
         directory = out / cfg.name
         if not finished(cfg, directory):
-            if on_start:
-                on_start(cfg.name)
-            sweep.run(cfg, directory, on_progress=on_progress, lanes=lanes,
-                      compiled=compiled)
+            progress = on_start(cfg.name) if on_start else None
+            sweep.run(cfg, directory, on_progress=progress, lanes=lanes, compiled=compiled)
         done.append(directory)
-    runner = _transfer_runner() if transfer else None
+    runner = transfer_runner() if transfer else None
     if runner is not None:
         if on_start:
             on_start(TRANSFER)
@@ -82,7 +81,8 @@ def run(configs: list[config.Config], out=report.RESULTS_DIR, *, trials: int | N
     return done
 
 
-def _transfer_runner():
+def transfer_runner() -> Callable | None:
+    """``gridjax.transfer.run_default`` where this gridjax has it, else None."""
     if importlib.util.find_spec("gridjax.transfer") is None:
         return None
     return getattr(importlib.import_module("gridjax.transfer"), "run_default", None)
