@@ -347,7 +347,7 @@ def _transfer(results_dir: Path) -> str:
     directory = results_dir / "transfer"
     if not directory.exists():
         return f"{head}\n\nNot run: `{directory.as_posix()}` does not exist."
-    return f"{head}\n\n{transfer.report_section(directory)}"
+    return transfer.report_section(directory)  # under that same heading
 
 
 def _defects() -> str:

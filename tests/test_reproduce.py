@@ -130,7 +130,8 @@ def test_the_transfer_experiment_is_run_and_reported_where_it_exists(tmp_path, m
     monkeypatch.setattr(transfer, "run_default",
                         lambda out_dir, trials=None: calls.append((out_dir, trials)))
     monkeypatch.setattr(transfer, "report_section",
-                        lambda path: f"swapped low levels in {path.name}")
+                        lambda path: f"## Knowledge transfer (§5.3)\n\nswapped low levels in "
+                                     f"{path.name}")
     reproduce.run([], tmp_path, trials=3, workers=0)
     assert calls == [(tmp_path / "transfer", 3)]
     assert "Not run: `" in report.render(tmp_path)
