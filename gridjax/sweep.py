@@ -300,7 +300,8 @@ def run(cfg: configs.Config, out=None, *, on_progress: Callable | None = None,
         chunk_jobs: int | None = None, workers: int | Workers | None = None) -> Path:
     """Run ``cfg`` into ``out`` (default ``results/<name>``), resuming what a previous run
     of the same config left there. Chunks run in ``workers`` processes, one core each
-    (default: one per core; 0 runs them in this process; or a :class:`Workers` to share).
+    (default: one per core; 0 runs them in this process; or a :class:`Workers` to share);
+    workers are spawned, so a calling script needs ``if __name__ == "__main__":``.
     ``on_progress(trials_done, trials_total, agent_steps)`` is called every few thousand
     steps. Returns the directory."""
     out = Path(out) if out is not None else RESULTS_ROOT / cfg.name
