@@ -58,6 +58,19 @@ def load_arrays(path) -> dict:
         return {key: data[key] for key in data.files}
 
 
+def versions() -> dict:
+    """What a manifest records of the software and machine that made it."""
+    import platform
+
+    import jax
+
+    import gridjax
+
+    return {"gridjax": gridjax.__version__, "jax": jax.__version__, "numpy": np.__version__,
+            "python": platform.python_version(),
+            "machine": f"{platform.machine()}, {jax.devices()[0].device_kind}"}
+
+
 def write_json(path, value) -> None:
     write_atomic(path, json.dumps(value, indent=2, sort_keys=True) + "\n")
 

@@ -20,7 +20,6 @@ import functools
 import json
 import multiprocessing
 import os
-import platform
 import queue
 import time
 from pathlib import Path
@@ -30,7 +29,6 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-import gridjax
 from gridjax import config as configs
 from gridjax import maps, pool, results
 from gridjax.agents import Agent
@@ -423,9 +421,7 @@ def _write(out: Path, cfg: configs.Config, points, steps, optimal, timing: dict)
     run_s = timing["run_s"]
     results.write_json(out / "manifest.json", {
         "name": cfg.name, "seed": cfg.seed, "trials": cfg.trials, "episodes": cfg.episodes,
-        "points": len(points), "gridjax": gridjax.__version__, "jax": jax.__version__,
-        "numpy": np.__version__, "python": platform.python_version(),
-        "machine": f"{platform.machine()}, {jax.devices()[0].device_kind}",
+        "points": len(points), **results.versions(),
         "wall_s": round(timing["wall_s"], 3), "compile_s": round(timing["compile_s"], 3),
         "run_s": round(run_s, 3), "agent_steps": timing["agent_steps"],
         "useful_steps_per_s": round(timing["steps_run"] / run_s, 1) if run_s else None,

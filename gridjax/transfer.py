@@ -58,7 +58,6 @@ from __future__ import annotations
 import dataclasses
 import functools
 import json
-import platform
 import time
 from pathlib import Path
 from typing import Callable, NamedTuple
@@ -68,7 +67,6 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-import gridjax
 from gridjax import agents, maps, metrics, pool, results
 from gridjax.agents import Agent
 from gridjax.agents.hierarchical import HQState
@@ -413,12 +411,6 @@ def summarise(raw: dict, settings: Settings) -> dict:
 
 # -------------------------------------------------------------------- results directory
 
-def _versions() -> dict:
-    return {"gridjax": gridjax.__version__, "jax": jax.__version__, "numpy": np.__version__,
-            "python": platform.python_version(),
-            "machine": f"{platform.machine()}, {jax.devices()[0].device_kind}"}
-
-
 def _claim(out: Path, settings: Settings) -> None:
     record = out / "config.json"
     if record.exists():
@@ -487,7 +479,7 @@ def run(settings: Settings, out: Path, on_progress: Callable | None = None,
     summary = summarise(raw, settings)
     results.write_json(out / "summary.json", summary)
     results.write_json(out / "manifest.json", dict(
-        _versions(), name=settings.name, maps_s=round(maps_s, 3),
+        results.versions(), name=settings.name, maps_s=round(maps_s, 3),
         train_s=round(train_s, 3), eval_s=round(eval_s, 3),
         wall_s=round(time.perf_counter() - started, 3),
         train_agent_steps=train_steps_taken, eval_agent_steps=eval_steps_taken,
