@@ -141,26 +141,46 @@ def test_exploring_agent_agrees_with_the_listing_in_distribution():
         assert abs(a.mean() - b.mean()) <= 4 * se, (episodes, a.mean(), b.mean())
 
 
-def test_sparse_and_dense_traces_agree():
+def _trace_run(exact: bool, dtype, distinct: int, steps: int = 400):
+    """A sparse and a dense trace driven by the same random visits, updates and clears,
+    over more distinct entries than the sparse one holds (so entries leave it)."""
     rng = np.random.default_rng(3)
-    size, decay = 40, 0.45
+    size, decay = 3 * distinct, 0.45
+    capacity = traces.trace_capacity(decay, dtype, exact=exact)
+    assert capacity < distinct
+
+    @jax.jit
+    def step(carry, entry, keep, scale):
+        (q_s, sparse), (q_d, dense) = carry
+        q_s, sparse = traces.update(q_s, sparse, entry, scale)
+        q_d, dense = traces.update(q_d, dense, entry, scale)
+        read = traces.read(q_s, sparse, entry), q_d[entry]
+        return ((q_s, traces.decay_or_clear(sparse, keep, decay)),
+                (q_d, traces.decay_or_clear(dense, keep, decay))), read
+
+    carry = ((jnp.zeros(size, dtype), traces.empty_sparse(capacity, size)),
+             (jnp.zeros(size, dtype), traces.empty_dense(size)))
+    reads = []
+    for _ in range(steps):
+        carry, read = step(carry, rng.integers(distinct) * 3, rng.random() < 0.97,
+                           dtype(rng.normal()))
+        reads.append(read)
+    (q_s, sparse), (q_d, dense) = carry
+    return traces.write_back(q_s, sparse), q_d, sparse, dense, np.array(reads)
+
+
+def test_sparse_trace_evolves_bit_for_bit_as_the_dense_one():
+    # float32: the exact capacity (a weight's steps to underflow) is about 110 slots
+    q_s, q_d, sparse, dense, reads = _trace_run(True, np.float32, distinct=150)
+    np.testing.assert_array_equal(reads[:, 0], reads[:, 1])
+    np.testing.assert_array_equal(q_s, q_d)
+    np.testing.assert_array_equal(traces.to_dense(sparse, q_d.shape[0]), dense.weight)
+
+
+def test_sparse_trace_sized_to_eps_agrees_with_the_dense_one():
     with jax.enable_x64(True):
-        for exact in (True, False):
-            capacity = traces.trace_capacity(decay, exact=exact)
-            sparse, dense = traces.empty_sparse(capacity, size), traces.empty_dense(size)
-            table_s = table_d = jnp.zeros(size)
-            for _ in range(300):
-                entry, keep, scale = rng.integers(6) * 7, rng.random() < 0.9, rng.normal()
-                sparse, dense = traces.visit(sparse, entry), traces.visit(dense, entry)
-                table_s = traces.add_to(table_s, sparse, scale)
-                table_d = traces.add_to(table_d, dense, scale)
-                sparse = traces.decay_or_clear(sparse, keep, decay)
-                dense = traces.decay_or_clear(dense, keep, decay)
-            if exact:
-                np.testing.assert_array_equal(table_s, table_d)
-                np.testing.assert_array_equal(traces.to_dense(sparse, size), dense.weight)
-            else:
-                np.testing.assert_allclose(table_s, table_d, rtol=1e-13, atol=1e-13)
+        q_s, q_d, *_ = _trace_run(False, np.float64, distinct=80)
+    np.testing.assert_allclose(q_s, q_d, rtol=1e-13, atol=1e-13)
     assert traces.trace_capacity(0.45, np.float32) == 22
     assert traces.trace_capacity(0.45, np.float32, exact=True) > 100
 

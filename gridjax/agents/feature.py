@@ -44,7 +44,7 @@ class FeatureAgent:
         return self.table.learn(key, state, params, feature, reward, active)
 
     def end_episode(self, state: Table, params: QParams) -> Table:
-        return state
+        return self.table.end(state)
 
     def action(self, state: Table) -> jax.Array:
         return state.action

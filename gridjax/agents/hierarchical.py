@@ -131,12 +131,12 @@ class HierarchicalAgent:
                        action=keep(self._turn(low.action, direction), state.action))
 
     def end_episode(self, state: HQState, params: HQParams) -> HQState:
-        return state
+        return state.replace(high=self.high.end(state.high), low=self.low.end(state.low))
 
     def action(self, state: HQState) -> jax.Array:
         return state.action
 
     def values(self, state: HQState) -> tuple[jax.Array, jax.Array]:
         """(high-level Q as float[H/R, W/R, 4], low-level Q as float[features, 4])."""
-        return (state.high.q.reshape(*self.reduced_shape, NUM_ACTIONS),
+        return (self.high.values(state.high).reshape(*self.reduced_shape, NUM_ACTIONS),
                 self.low.values(state.low))

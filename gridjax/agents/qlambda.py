@@ -33,11 +33,11 @@ class CellAgent:
         return self.table.learn(key, state, params, self._cell(env_state), reward, active)
 
     def end_episode(self, state: Table, params: QParams) -> Table:
-        return state
+        return self.table.end(state)
 
     def action(self, state: Table) -> jax.Array:
         return state.action
 
     def values(self, state: Table) -> jax.Array:
         """Q as float[H, W, 4]."""
-        return state.q.reshape(self.height, self.width, NUM_ACTIONS)
+        return self.table.values(state).reshape(self.height, self.width, NUM_ACTIONS)

@@ -43,8 +43,11 @@ class QParams:
 @chex.dataclass(frozen=True)
 class Table:
     """A learner's state. q: float[states·4], Q[state, action] flat; trace: a
-    :mod:`traces` trace over it; forget: float[states·4], FQ's f (empty without
-    forgetting); state: int32, the current state; action: int32, the chosen action."""
+    :mod:`traces` trace over it, which during an episode holds the current values of the
+    entries it holds (``q`` is the whole table between episodes, after
+    :meth:`TabularQ.end`; :meth:`TabularQ.values` is at any time); forget: float[states·4],
+    FQ's f (empty without forgetting); state: int32, the current state; action: int32, the
+    chosen action."""
     q: jax.Array
     trace: object
     forget: jax.Array
@@ -85,7 +88,8 @@ class TabularQ:
 
     def row(self, table: Table, state) -> jax.Array:
         """Q[state, :]."""
-        return jax.lax.dynamic_slice(table.q, (state * NUM_ACTIONS,), (NUM_ACTIONS,))
+        entries = state * NUM_ACTIONS + jnp.arange(NUM_ACTIONS, dtype=jnp.int32)
+        return traces.read(table.q, table.trace, entries)
 
     def _best(self, values):
         return jnp.argmin(values) if self.minimise else jnp.argmax(values)
@@ -106,31 +110,39 @@ class TabularQ:
         state = jnp.asarray(state, jnp.int32)
         if action is None:
             action = self.choose(key, self.row(table, state), params.epsilon)
+        table = self.end(table)
         q, forget, trace = table.q, table.forget, table.trace
         if self.forgetting:
             q, forget = q * forget, jnp.full_like(forget, params.mu)
+            trace = traces.reload(q, trace)
         if not self.keep_traces_between_episodes:
             trace = traces.clear(trace)
         return table.replace(q=q, forget=forget, trace=trace, state=state,
                              action=jnp.asarray(action, jnp.int32))
 
+    def end(self, table: Table) -> Table:
+        """The table made whole: the values its trace holds written back into ``q``
+        (at every episode's end and start; the trace keeps its entries and weights)."""
+        return table.replace(q=traces.write_back(table.q, table.trace))
+
     def learn(self, key, table: Table, params: QParams, new_state, reward,
               active=True) -> Table:
         """StepAgent (A.2.10): learn from the step to ``new_state`` and choose the next
         action. With ``active`` false (traced) the table comes back unchanged, at the cost
-        of the trace's few entries rather than a copy of Q (Q gains 0·e)."""
+        of the trace's few entries rather than a copy of Q (Q gains 0·e, the trace is
+        kept)."""
         new_state = jnp.asarray(new_state, jnp.int32)
         row = self.row(table, new_state)
         new_action = self.choose(key, row, params.epsilon)
         best = self._best(row)
         best = jnp.where(row[new_action] == row[best], new_action, best)
         entry = table.state * NUM_ACTIONS + table.action
-        delta = reward + params.gamma * row[best] - table.q[entry]
-        trace = traces.visit(table.trace, entry)
+        delta = reward + params.gamma * row[best] - traces.read(table.q, table.trace, entry)
+        q, trace = traces.update(table.q, table.trace, entry,
+                                 jnp.where(active, params.alpha * delta, 0))
         forget = table.forget
         if self.forgetting:
             forget = forget.at[entry].set(jnp.where(active, 1, forget[entry]))
-        q = traces.add_to(table.q, trace, jnp.where(active, params.alpha * delta, 0))
         trace = traces.decay_or_clear(trace, new_action == best, params.gamma * params.lam)
         keep = lambda new, old: jax.tree_util.tree_map(
             lambda a, b: jnp.where(active, a, b), new, old)
@@ -140,4 +152,4 @@ class TabularQ:
 
     def values(self, table: Table) -> jax.Array:
         """Q as float[states, 4]."""
-        return table.q.reshape(self.n_states, NUM_ACTIONS)
+        return traces.write_back(table.q, table.trace).reshape(self.n_states, NUM_ACTIONS)

@@ -1,16 +1,23 @@
 """Eligibility traces (thesis §2, A.2.10): accumulating, decayed by γλ after a greedy action
 and cleared after an exploratory one.
 
-Two representations with one interface (``visit``, ``decay_or_clear``, ``clear``,
-``add_to``), both over a flat table of ``size`` entries:
+Two representations with one interface (``update``, ``decay_or_clear``, ``clear``,
+``read``, ``write_back``, ``reload``), both over a flat table ``q`` of ``size`` entries:
 
-- :class:`SparseTrace`, for the hot path: at most ``capacity`` (entry, weight) pairs, each
-  entry at most once. A visit adds 1 to the entry's weight, or takes the slot of the smallest
-  weight. Updates touch ``capacity`` entries, not the whole table. With
-  ``trace_capacity(decay, dtype, exact=True)`` no weight is ever dropped before it has
-  underflowed to zero, so the table evolves bit for bit as with the dense trace; with
-  ``exact=False`` weights are dropped once below the dtype's resolution (``eps``).
+- :class:`SparseTrace`, for the hot path: at most ``capacity`` (entry, weight, value)
+  slots, each entry at most once, the most recently visited first. The trace holds the
+  current Q value of each entry it holds (``value``): an update ``Q += s·e`` then adds to
+  ``capacity`` slot values, with no scatter into the table, and an entry goes back into the
+  table only when a visit to a new entry pushes it out of the last slot (the least
+  recently visited) or at :func:`write_back`. (A scatter of ``capacity`` entries into the
+  table at every step cost about as much as the rest of a Q(λ) step.) With ``trace_capacity(decay, dtype,
+  exact=True)`` no weight leaves the trace before it has underflowed to zero, so the table
+  evolves bit for bit as with the dense trace; with ``exact=False`` weights leave it once
+  below the dtype's resolution (``eps``).
 - :class:`DenseTrace`: one weight per entry, as the listing stores it; for tests.
+
+Between :func:`write_back` and the next visit, ``q`` is the whole table; in between, the
+entries a sparse trace holds are current only in the trace (:func:`read` merges them).
 """
 
 from __future__ import annotations
@@ -26,10 +33,12 @@ MAX_CAPACITY = 4096
 
 
 class SparseTrace(NamedTuple):
-    """``index``: int32[capacity], the table entry of each slot (``size`` when empty);
-    ``weight``: float[capacity]."""
+    """``index``: int32[capacity], the table entry of each slot (``size`` when empty), the
+    most recently visited first; ``weight``: float[capacity]; ``value``: float[capacity],
+    the current Q value of each slot's entry."""
     index: jax.Array
     weight: jax.Array
+    value: jax.Array
 
 
 class DenseTrace(NamedTuple):
@@ -66,24 +75,55 @@ def trace_capacity(decay: float, dtype=None, exact: bool = False) -> int:
 
 
 def empty_sparse(capacity: int, size: int) -> SparseTrace:
-    return SparseTrace(jnp.full(capacity, size, jnp.int32),
-                       jnp.zeros(capacity, jnp.result_type(float)))
+    dtype = jnp.result_type(float)
+    return SparseTrace(jnp.full(capacity, size, jnp.int32), jnp.zeros(capacity, dtype),
+                       jnp.zeros(capacity, dtype))
 
 
 def empty_dense(size: int) -> DenseTrace:
     return DenseTrace(jnp.zeros(size, jnp.result_type(float)))
 
 
-def visit(trace, entry) -> SparseTrace | DenseTrace:
-    """``e[entry] += 1``: an accumulating trace."""
+def read(q: jax.Array, trace, entries) -> jax.Array:
+    """Q at ``entries`` (int32[...]): the trace's value where it holds the entry, else the
+    table's."""
+    entries = jnp.asarray(entries, jnp.int32)
+    stored = q[entries]
+    if isinstance(trace, DenseTrace):
+        return stored
+    match = trace.index == entries[..., None]
+    held = jnp.where(match, trace.value, -jnp.inf).max(axis=-1)
+    return jnp.where(match.any(axis=-1), held, stored)
+
+
+def update(q: jax.Array, trace, entry, scale):
+    """``e[entry] += 1; Q += scale·e`` (A.2.10: an accumulating trace, then the update in
+    the listing's order ``V + (α·δ)·e``); returns ``(q, trace)``.
+
+    A sparse trace moves the entry to its first slot and adds to the values it holds. An
+    entry it did not hold comes in with its value from ``q``; the last slot's entry then
+    leaves, updated by its own weight, and its value goes back into ``q``. The entries a
+    sparse trace holds are not current in ``q``, so the write is harmless for a step the
+    caller discards (it keeps the old trace)."""
     entry = jnp.asarray(entry, jnp.int32)
     if isinstance(trace, DenseTrace):
-        return DenseTrace(trace.weight.at[entry].add(1))
+        weight = trace.weight.at[entry].add(1)
+        return q + scale * weight, DenseTrace(weight)
+    slots = jnp.arange(trace.index.shape[0])
     match = trace.index == entry
     present = match.any()
-    slot = jnp.where(present, jnp.argmax(match), jnp.argmin(trace.weight))
-    weight = jnp.where(present, trace.weight[slot] + 1, 1)
-    return SparseTrace(trace.index.at[slot].set(entry), trace.weight.at[slot].set(weight))
+    moved = jnp.where(present, jnp.where(match, slots, 0).sum(), slots[-1])
+    weight = jnp.where(present, jnp.where(match, trace.weight, 0).sum() + 1, 1)
+    value = jnp.where(present, jnp.where(match, trace.value, -jnp.inf).max(), q[entry])
+    leaving = jnp.where(present, q.shape[0], trace.index[-1])
+    q = q.at[leaving].set(trace.value[-1] + scale * trace.weight[-1], mode="drop")
+
+    def to_front(x, first):
+        return jnp.where(slots == 0, first, jnp.where(slots <= moved, jnp.roll(x, 1), x))
+
+    weights = to_front(trace.weight, weight)
+    return q, SparseTrace(to_front(trace.index, entry), weights,
+                          to_front(trace.value, value) + scale * weights)
 
 
 def decay_or_clear(trace, keep, factor):
@@ -95,11 +135,19 @@ def clear(trace):
     return trace._replace(weight=jnp.zeros_like(trace.weight))
 
 
-def add_to(table: jax.Array, trace, scale) -> jax.Array:
-    """``table + scale·e`` for a flat table, in the listing's order ``V + (α·δ)·e``."""
+def write_back(q: jax.Array, trace) -> jax.Array:
+    """The whole table: ``q`` with the values the trace holds written in."""
     if isinstance(trace, DenseTrace):
-        return table + scale * trace.weight
-    return table.at[trace.index].add(scale * trace.weight, mode="drop")
+        return q
+    return q.at[trace.index].set(trace.value, mode="drop")
+
+
+def reload(q: jax.Array, trace):
+    """The trace with the values it holds taken from ``q`` (after ``q`` changed as a
+    whole)."""
+    if isinstance(trace, DenseTrace):
+        return trace
+    return trace._replace(value=q.at[trace.index].get(mode="fill", fill_value=0))
 
 
 def to_dense(trace, size: int) -> jax.Array:
