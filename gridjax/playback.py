@@ -52,8 +52,8 @@ def _play(key, agent, agent_state, env_state: EnvState, env_params: EnvParams,
     first = env_state.position
     (env_state, agent_state, over), (positions, rewards, taken) = jax.lax.scan(
         step, (env_state, agent_state, jnp.asarray(False)), jax.random.split(k_run, max_steps))
-    agent_state = jax.lax.cond(over, lambda s: learner.end_episode(s, agent.params),
-                               lambda s: s, agent_state)
+    agent_state = learner.flush(jax.lax.cond(
+        over, lambda s: learner.end_episode(s, agent.params), lambda s: s, agent_state))
     return Episode(grid=env_state.grid, positions=jnp.concatenate([first[None], positions]),
                    rewards=rewards, length=taken.sum(dtype=jnp.int32), agent=agent_state,
                    env=env_state)

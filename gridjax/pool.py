@@ -24,8 +24,13 @@ from gridjax.trial import Lane, Trial, TrialResult
 from gridjax.validation import concrete
 
 DEFAULT_LANES = 256
+STEPS_PER_ITERATION = 2
+"""Steps every lane takes in one pool iteration, before the episode starts and trial
+hand-ins that came due: they cost about as much as a step, and a lane whose episode ended
+in the first step waits out the second (an episode lasts tens of steps)."""
 REPORT_EVERY = 4096
-"""Iterations between two progress reports from inside a compiled pool."""
+"""Steps between two progress reports from inside a compiled pool (a multiple of
+:data:`STEPS_PER_ITERATION`)."""
 COMPILER_OPTIONS = {"xla_cpu_use_fusion_emitters": False}
 """XLA options a pool is compiled with: XLA's older CPU loop emitters run a pool's many
 small per-lane fusions faster (1.1-1.2 M against 0.8-1.0 M agent-steps/s, W1 on one core)
@@ -62,17 +67,18 @@ class _Pool(NamedTuple):
     steps: jax.Array
     final: object
     useful_steps: jax.Array
-    iteration: jax.Array
+    clock: jax.Array       # steps every lane has been through
 
 
 def restart_slots(lanes: int) -> int:
-    """Lanes a batch starts a new episode for in one step; an episode lasts tens of steps,
-    so a few suffice, and a lane beyond them waits one step (its result is unchanged)."""
+    """Lanes a batch starts a new episode for in one iteration; an episode lasts tens of
+    steps, so a few suffice, and a lane beyond them waits one iteration (its result is
+    unchanged)."""
     return min(lanes, 4 + lanes // 16)
 
 
 def trial_slots(lanes: int) -> int:
-    """Lanes that may finish a trial and take a new job in one step (a trial lasts
+    """Lanes that may finish a trial and take a new job in one iteration (a trial lasts
     thousands of steps)."""
     return min(lanes, 1 + lanes // 64)
 
@@ -169,11 +175,14 @@ class _Program:
             next_job=jnp.minimum(pool.next_job + valid.sum(dtype=jnp.int32), n_jobs))
 
     def advance(self, pool: _Pool, jobs: Jobs, n_jobs) -> _Pool:
-        """One step of every lane, then the episode and trial starts that are due."""
-        busy = (pool.job >= 0) & jax.vmap(self.trial.running)(pool.lanes) & ~pool.lanes.waiting
-        pool = pool._replace(lanes=jax.vmap(self.trial.step)(pool.lanes),
-                             useful_steps=pool.useful_steps + busy.sum(dtype=jnp.uint32),
-                             iteration=pool.iteration + 1)
+        """:data:`STEPS_PER_ITERATION` steps of every lane, then the episode and trial
+        starts that are due."""
+        for _ in range(STEPS_PER_ITERATION):
+            busy = ((pool.job >= 0) & jax.vmap(self.trial.running)(pool.lanes)
+                    & ~pool.lanes.waiting)
+            pool = pool._replace(lanes=jax.vmap(self.trial.step)(pool.lanes),
+                                 useful_steps=pool.useful_steps + busy.sum(dtype=jnp.uint32),
+                                 clock=pool.clock + 1)
         pool = jax.lax.cond(pool.lanes.waiting.any(), self._restart_episodes, lambda p: p,
                             pool)
         if self.pooled:
@@ -181,7 +190,7 @@ class _Program:
             pool = jax.lax.cond(ended.any(), lambda p: self._finish_trials(p, jobs, n_jobs),
                                 lambda p: p, pool)
         if self.report:
-            jax.lax.cond(pool.iteration % REPORT_EVERY == 0,
+            jax.lax.cond(pool.clock % REPORT_EVERY == 0,
                          lambda: jax.debug.callback(_report, self.done(pool),
                                                     pool.useful_steps),
                          lambda: None)
@@ -211,15 +220,15 @@ class _Program:
                      jnp.zeros((n_rows, self.trial.n_episodes), jnp.int32),
                      final,
                      jnp.uint32(0), jnp.int32(0))
-        iterations = []
+        spans = []
         for width, narrower in zip(widths, widths[1:] + (0,)):
             def going(pool, narrower=narrower):
                 busy = self.busy(pool).sum()
                 return (busy > 0) & ~((pool.next_job >= n_jobs) & (busy <= narrower))
 
-            before = pool.iteration
+            before = pool.clock
             pool = jax.lax.while_loop(going, lambda p: self.advance(p, jobs, n_jobs), pool)
-            iterations.append(pool.iteration - before)
+            spans.append(pool.clock - before)
             if not narrower:
                 break
             (keep,) = jnp.nonzero(pool.job >= 0, size=narrower, fill_value=0)
@@ -229,7 +238,7 @@ class _Program:
         if not self.pooled:
             pool = self._hand_in(pool, jnp.arange(lanes))
         agent, env = pool.final if self.keep_final else (None, None)
-        lane_steps = sum(n.astype(jnp.float32) * w for n, w in zip(iterations, widths))
+        lane_steps = sum(n.astype(jnp.float32) * w for n, w in zip(spans, widths))
         return PoolResult(pool.steps, agent, env,
                           pool.useful_steps, lane_steps)
 

@@ -39,9 +39,16 @@ DEFAULT_NARROWEST = 16
 NARROW_FROM = 10_000
 """Trial-episodes in a chunk from which its pool narrows for the tail: a second batch width
 costs a second compiled loop, worth it only when the run is long."""
-CHUNK_LANES = 2
-"""Jobs per chunk, in lanes: a chunk's lanes run about this many trials each, and a
-program's jobs make several chunks for the workers to share."""
+CHUNK_LANES = 4
+"""Jobs per chunk at most, in lanes: a chunk's lanes run about this many trials each (a
+pool's tail idles lanes: 256 jobs on 128 lanes kept 73 % of lane-steps useful, 512 jobs
+84 %, 1024 jobs 91 %)."""
+MIN_CHUNKS = 2
+"""Chunks a program's jobs make at least, so that two workers share even a small one."""
+TRACE_SLOTS = 8
+"""A program's trace capacity is its points' largest, rounded up to a multiple of this, so
+that programs of nearly equal γλ share one compiled pool (each slot costs every step: at
+γλ = 0.45 a trace of 22 slots ran 17 % faster than one of 32)."""
 RESULTS_ROOT = Path("results")
 
 load_config = configs.load
@@ -78,7 +85,7 @@ class _Program:
     def __init__(self, points: list[configs.Point], cfg: configs.Config, options: dict):
         self.points, self.cfg, self.options = points, cfg, options
         made = [p.make_agent() for p in points]
-        capacities = tuple(1 << (max(c) - 1).bit_length()
+        capacities = tuple(-(-max(c) // TRACE_SLOTS) * TRACE_SLOTS
                            for c in zip(*(a.capacities for a in made)))
         self.agent = Agent(made[0].name, made[0].variant, None, made[0].options, capacities)
         self.agent_params = _stack([a.params for a in made])
@@ -86,7 +93,9 @@ class _Program:
         self.jobs = [(i, trial) for i in range(len(points)) for trial in range(cfg.trials)]
 
     def chunks(self, chunk_jobs: int) -> list[list[tuple[int, int]]]:
-        n = -(-len(self.jobs) // chunk_jobs)
+        """The jobs in chunks of at most ``chunk_jobs``, at least :data:`MIN_CHUNKS` of
+        them, of equal sizes (the last one may be smaller)."""
+        n = min(len(self.jobs), max(MIN_CHUNKS, -(-len(self.jobs) // chunk_jobs)))
         size = -(-len(self.jobs) // n)
         return [self.jobs[i:i + size] for i in range(0, len(self.jobs), size)]
 
@@ -325,10 +334,10 @@ def run(cfg: configs.Config, out=None, *, on_progress: Callable | None = None,
                         sum(int(s["useful_steps"]) for s in chunk_results)
                         + sum(s for _, s in running.values()))
 
+    tasks: list[_Task] = []
     try:
         for group, entry in enumerate(cfg.groups):
             points = [p for p in cfg.points(kept) if p.group == group]
-            tasks = []
             for p_index, program in enumerate(_programs(points, cfg, options)):
                 for c_index, chunk in enumerate(program.chunks(options["chunk_jobs"])):
                     path = out / "chunks" / f"g{group:02d}-p{p_index:02d}-c{c_index:04d}.npz"
@@ -342,6 +351,8 @@ def run(cfg: configs.Config, out=None, *, on_progress: Callable | None = None,
                         raise ValueError(f"results: {path} belongs to another sweep; "
                                          f"remove {out} or choose another --out")
                     chunk_results.append(saved)
+            if entry["keep"] != "best" and group + 1 < len(cfg.groups):
+                continue  # the next group does not depend on this one: run them together
             for task, saved, seconds, worker in runner.run(tasks, report):
                 running.pop(task.path, None)
                 chunk_results.append(saved)
@@ -350,6 +361,7 @@ def run(cfg: configs.Config, out=None, *, on_progress: Callable | None = None,
                                          + float(saved["seconds"]))
                 steps_run += int(saved["useful_steps"])
                 report()
+            tasks = []
             if entry["keep"] == "best":
                 kept = _keep_best(kept, entry["param"], points, chunk_results)
     except BaseException:

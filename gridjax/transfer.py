@@ -68,7 +68,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from gridjax import agents, maps, metrics, pool, results
-from gridjax.agents import Agent
+from gridjax.agents import Agent, traces
 from gridjax.agents.hierarchical import HQState
 from gridjax.env import EnvParams, GridWorld
 from gridjax.validation import check_range
@@ -166,10 +166,12 @@ class Settings:
 # ------------------------------------------------------------------------- pure pieces
 
 def swap_low(a: HQState, b: HQState) -> tuple[HQState, HQState]:
-    """Step 2 of §5.3: a's high level with b's low-level values, and b's with a's. Only
-    ``low.q`` moves; swapping twice gives back ``(a, b)``."""
-    return (a.replace(low=a.low.replace(q=b.low.q)),
-            b.replace(low=b.low.replace(q=a.low.q)))
+    """Step 2 of §5.3: a's high level with b's low-level values, and b's with a's, for
+    states at a trial's end (their tables whole). Only ``low.q`` moves (each trace takes
+    the values of its entries from the new table); swapping twice gives back ``(a, b)``."""
+    swapped = lambda state, q: state.replace(
+        low=state.low.replace(q=q, trace=traces.reload(q, state.low.trace)))
+    return swapped(a, b.low.q), swapped(b, a.low.q)
 
 
 def condition_tables(high_q, low_q, other_low_q, condition):

@@ -93,8 +93,10 @@ class Trial:
             waiting=lane.waiting | (done & (lane.episode + 1 < self.n_episodes)))
 
     def finish(self, lane: Lane) -> Lane:
-        """The last episode's end-of-episode learning."""
-        return lane._replace(agent=self.learner.end_episode(lane.agent, lane.agent_params))
+        """The last episode's end-of-episode learning, and the learner's tables made whole
+        (``flush``: during a trial a trace holds the current values of its entries)."""
+        state = self.learner.end_episode(lane.agent, lane.agent_params)
+        return lane._replace(agent=self.learner.flush(state))
 
     def next_episode(self, lane: Lane) -> Lane:
         """End-of-episode learning, then StartTrial (A.2.5) for the next episode."""

@@ -42,7 +42,8 @@ def experiment(tmp_path_factory):
     """The trained agents (full states), and the experiment run into a directory."""
     root = tmp_path_factory.mktemp("transfer")
     grids, _ = transfer.draw_pairs(SETTINGS)
-    trained = transfer.train(SETTINGS, grids)
+    # with progress reports, as transfer.run trains: the same compiled pool
+    trained = transfer.train(SETTINGS, grids, on_progress=lambda *_: None)
     out = transfer.run(SETTINGS, root / SETTINGS.name)
     return dict(root=root, out=out, grids=grids, trained=trained,
                 raw=results.load_arrays(out / "raw.npz"),

@@ -44,7 +44,10 @@ class FeatureAgent:
         return self.table.learn(key, state, params, feature, reward, active)
 
     def end_episode(self, state: Table, params: QParams) -> Table:
-        return self.table.end(state)
+        return state
+
+    def flush(self, state: Table) -> Table:
+        return self.table.flush(state)
 
     def action(self, state: Table) -> jax.Array:
         return state.action

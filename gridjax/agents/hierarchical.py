@@ -131,7 +131,10 @@ class HierarchicalAgent:
                        action=keep(self._turn(low.action, direction), state.action))
 
     def end_episode(self, state: HQState, params: HQParams) -> HQState:
-        return state.replace(high=self.high.end(state.high), low=self.low.end(state.low))
+        return state
+
+    def flush(self, state: HQState) -> HQState:
+        return state.replace(high=self.high.flush(state.high), low=self.low.flush(state.low))
 
     def action(self, state: HQState) -> jax.Array:
         return state.action

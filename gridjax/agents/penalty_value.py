@@ -103,6 +103,10 @@ class PenaltyValueAgent:
         """Eq. 4.3."""
         return state.replace(values=params.mu * state.values)
 
+    def flush(self, state: PVState) -> PVState:
+        """The state as it is: V has no trace holding values apart."""
+        return state
+
     def action(self, state: PVState) -> jax.Array:
         return state.action
 

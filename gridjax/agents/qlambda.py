@@ -33,7 +33,10 @@ class CellAgent:
         return self.table.learn(key, state, params, self._cell(env_state), reward, active)
 
     def end_episode(self, state: Table, params: QParams) -> Table:
-        return self.table.end(state)
+        return state
+
+    def flush(self, state: Table) -> Table:
+        return self.table.flush(state)
 
     def action(self, state: Table) -> jax.Array:
         return state.action

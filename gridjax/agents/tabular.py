@@ -43,9 +43,9 @@ class QParams:
 @chex.dataclass(frozen=True)
 class Table:
     """A learner's state. q: float[states·4], Q[state, action] flat; trace: a
-    :mod:`traces` trace over it, which during an episode holds the current values of the
-    entries it holds (``q`` is the whole table between episodes, after
-    :meth:`TabularQ.end`; :meth:`TabularQ.values` is at any time); forget: float[states·4],
+    :mod:`traces` trace over it, which holds the current values of the entries it holds
+    (``q`` is the whole table after :meth:`TabularQ.flush`, as at a trial's end;
+    :meth:`TabularQ.values` is at any time); forget: float[states·4],
     FQ's f (empty without forgetting); state: int32, the current state; action: int32, the
     chosen action."""
     q: jax.Array
@@ -102,7 +102,11 @@ class TabularQ:
         explore = draw[0] < epsilon
         random_action = (jnp.int32(0) if self.exploration_picks_first_action
                          else jnp.floor(draw[1] * NUM_ACTIONS).astype(jnp.int32))
-        return jnp.where(explore, random_action, self._best(values)).astype(jnp.int32)
+        chosen = jnp.where(explore, random_action, self._best(values))
+        # The argmax of its one-hot is the action itself, computed as a reduction: XLA then
+        # computes it once per lane, not again (random draws included) inside every
+        # per-slot loop of the trace update that depends on it.
+        return jnp.argmax(jnp.arange(NUM_ACTIONS) == chosen).astype(jnp.int32)
 
     def begin(self, key, table: Table, params: QParams, state, action=None) -> Table:
         """An episode's start (A.2.5): the first action, ε-greedy in ``state`` unless given;
@@ -110,19 +114,18 @@ class TabularQ:
         state = jnp.asarray(state, jnp.int32)
         if action is None:
             action = self.choose(key, self.row(table, state), params.epsilon)
-        table = self.end(table)
         q, forget, trace = table.q, table.forget, table.trace
         if self.forgetting:
-            q, forget = q * forget, jnp.full_like(forget, params.mu)
+            q, forget = traces.write_back(q, trace) * forget, jnp.full_like(forget, params.mu)
             trace = traces.reload(q, trace)
         if not self.keep_traces_between_episodes:
             trace = traces.clear(trace)
         return table.replace(q=q, forget=forget, trace=trace, state=state,
                              action=jnp.asarray(action, jnp.int32))
 
-    def end(self, table: Table) -> Table:
-        """The table made whole: the values its trace holds written back into ``q``
-        (at every episode's end and start; the trace keeps its entries and weights)."""
+    def flush(self, table: Table) -> Table:
+        """The table made whole: the values its trace holds written back into ``q`` (the
+        trace keeps its entries, weights and values)."""
         return table.replace(q=traces.write_back(table.q, table.trace))
 
     def learn(self, key, table: Table, params: QParams, new_state, reward,
