@@ -7,17 +7,17 @@ Two representations with one interface (``update``, ``decay_or_clear``, ``clear`
 - :class:`SparseTrace`, for the hot path: at most ``capacity`` (entry, weight, value)
   slots, each entry at most once, the most recently visited first. The trace holds the
   current Q value of each entry it holds (``value``): an update ``Q += s·e`` then adds to
-  ``capacity`` slot values, with no scatter into the table, and an entry goes back into the
-  table only when a visit to a new entry pushes it out of the last slot (the least
+  ``capacity`` slot values, with no scatter into the table, and an entry goes back into
+  the table only when a visit to a new entry pushes it out of the last slot (the least
   recently visited) or at :func:`write_back`. (A scatter of ``capacity`` entries into the
-  table at every step cost about as much as the rest of a Q(λ) step.) With ``trace_capacity(decay, dtype,
-  exact=True)`` no weight leaves the trace before it has underflowed to zero, so the table
-  evolves bit for bit as with the dense trace; with ``exact=False`` weights leave it once
-  below the dtype's resolution (``eps``).
+  table at every step cost about as much as the rest of a Q(λ) step.) With
+  ``trace_capacity(decay, dtype, exact=True)`` no weight leaves the trace before it has
+  underflowed to zero, so the table evolves bit for bit as with the dense trace; with
+  ``exact=False`` weights leave it once below the dtype's resolution (``eps``).
 - :class:`DenseTrace`: one weight per entry, as the listing stores it; for tests.
 
-Between :func:`write_back` and the next visit, ``q`` is the whole table; in between, the
-entries a sparse trace holds are current only in the trace (:func:`read` merges them).
+The entries a sparse trace holds are current only in the trace: :func:`read` merges them,
+and after :func:`write_back` ``q`` is the whole table.
 """
 
 from __future__ import annotations
