@@ -11,6 +11,7 @@ the lane that ran it, the lane count or the pool's size.
 
 from __future__ import annotations
 
+import os
 import time
 from typing import Callable, NamedTuple
 
@@ -24,17 +25,21 @@ from gridjax.trial import Lane, Trial, TrialResult
 from gridjax.validation import concrete
 
 DEFAULT_LANES = 256
-STEPS_PER_ITERATION = 2
+STEPS_PER_ITERATION = 4
 """Steps every lane takes in one pool iteration, before the episode starts and trial
-hand-ins that came due: they cost about as much as a step, and a lane whose episode ended
-in the first step waits out the second (an episode lasts tens of steps)."""
-REPORT_EVERY = 4096
-"""Steps between two progress reports from inside a compiled pool (a multiple of
-:data:`STEPS_PER_ITERATION`)."""
+hand-ins that came due: they cost more than a step, and a lane whose episode ended in an
+iteration's first steps waits out the rest (an episode lasts tens of steps). W1's pool on
+one core: 1, 2, 4, 6 steps gave about 1.2, 2.2, 2.8, 3.0 M agent-steps/s."""
+REPORT_EVERY = 1024
+"""Iterations between two progress reports from inside a compiled pool."""
 COMPILER_OPTIONS = {"xla_cpu_use_fusion_emitters": False}
+if "xla_backend_optimization_level" not in os.environ.get("XLA_FLAGS", ""):
+    COMPILER_OPTIONS["xla_backend_optimization_level"] = 1
 """XLA options a pool is compiled with: XLA's older CPU loop emitters run a pool's many
 small per-lane fusions faster (1.1-1.2 M against 0.8-1.0 M agent-steps/s, W1 on one core)
-and compile faster."""
+and compile faster; LLVM's optimisation level 1 (unless ``XLA_FLAGS`` sets one) compiles
+faster again and runs no slower than the default (W1's pool on one core: 8.8 → 6.4 s,
+2.06 → 2.36 M agent-steps/s)."""
 
 
 class Jobs(NamedTuple):
@@ -70,11 +75,12 @@ class _Pool(NamedTuple):
     clock: jax.Array       # steps every lane has been through
 
 
-def restart_slots(lanes: int) -> int:
-    """Lanes a batch starts a new episode for in one iteration; an episode lasts tens of
-    steps, so a few suffice, and a lane beyond them waits one iteration (its result is
+def restart_slots(lanes: int, height: int, width: int) -> int:
+    """Lanes a batch starts a new episode for in one iteration: about the episodes that end
+    in an iteration's steps when an episode lasts ``height + width`` steps (the shortest
+    take about half that); a lane beyond them waits one iteration (its result is
     unchanged)."""
-    return min(lanes, 4 + lanes // 16)
+    return min(lanes, 4 + STEPS_PER_ITERATION * lanes // (height + width))
 
 
 def trial_slots(lanes: int) -> int:
@@ -93,7 +99,8 @@ def _report(done, useful_steps):
 
 class reporting:
     """``with pool.reporting(fn):`` calls ``fn(trials_done, agent_steps)`` from inside the
-    compiled pools run meanwhile with ``report=True``, every :data:`REPORT_EVERY` steps."""
+    compiled pools run meanwhile with ``report=True``, every :data:`REPORT_EVERY`
+    iterations."""
 
     def __init__(self, sink: Callable):
         self.sink = sink
@@ -142,8 +149,10 @@ class _Program:
                               waiting=lanes.waiting & live)
 
     def _restart_episodes(self, pool: _Pool) -> _Pool:
-        (chosen,) = jnp.nonzero(pool.lanes.waiting, size=restart_slots(pool.job.shape[0]),
-                                fill_value=pool.job.shape[0])
+        lanes, env = pool.job.shape[0], self.trial.env
+        (chosen,) = jnp.nonzero(pool.lanes.waiting,
+                                size=restart_slots(lanes, env.height, env.width),
+                                fill_value=lanes)
         taken = _take(pool.lanes, chosen)
         restarted = jax.vmap(self.trial.next_episode)(taken)
         return pool._replace(lanes=_put(pool.lanes, chosen, restarted, taken))
@@ -177,12 +186,15 @@ class _Program:
     def advance(self, pool: _Pool, jobs: Jobs, n_jobs) -> _Pool:
         """:data:`STEPS_PER_ITERATION` steps of every lane, then the episode and trial
         starts that are due."""
-        for _ in range(STEPS_PER_ITERATION):
+        def step(_, pool: _Pool) -> _Pool:
             busy = ((pool.job >= 0) & jax.vmap(self.trial.running)(pool.lanes)
                     & ~pool.lanes.waiting)
-            pool = pool._replace(lanes=jax.vmap(self.trial.step)(pool.lanes),
+            return pool._replace(lanes=jax.vmap(self.trial.step)(pool.lanes),
                                  useful_steps=pool.useful_steps + busy.sum(dtype=jnp.uint32),
                                  clock=pool.clock + 1)
+
+        # a loop, not the step written out twice: half the code to compile, as fast
+        pool = jax.lax.fori_loop(0, STEPS_PER_ITERATION, step, pool)
         pool = jax.lax.cond(pool.lanes.waiting.any(), self._restart_episodes, lambda p: p,
                             pool)
         if self.pooled:
@@ -190,7 +202,7 @@ class _Program:
             pool = jax.lax.cond(ended.any(), lambda p: self._finish_trials(p, jobs, n_jobs),
                                 lambda p: p, pool)
         if self.report:
-            jax.lax.cond(pool.clock % REPORT_EVERY == 0,
+            jax.lax.cond(pool.clock % (REPORT_EVERY * STEPS_PER_ITERATION) == 0,
                          lambda: jax.debug.callback(_report, self.done(pool),
                                                     pool.useful_steps),
                          lambda: None)
