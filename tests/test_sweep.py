@@ -222,3 +222,10 @@ def test_summary_rows_of_hand_made_steps(tmp_path):
     assert read[0]["episodes_to_best"] == "4" and read[1]["capped_share"] == "0.125"
     assert read[1]["agent.alpha"] == "0.9" and read[1]["trials"] == "2"
     assert json.loads(json.dumps(rows))  # plain values
+
+
+def test_groups_run_together_until_one_keeps_its_best_value():
+    fixed, best = {"keep": 0.5}, {"keep": "best"}
+    assert sweep._batches([fixed, best, fixed, fixed]) == [[0, 1], [2, 3]]
+    assert sweep._batches([best, best]) == [[0], [1]]
+    assert sweep._batches([fixed, fixed, best]) == [[0, 1, 2]]
