@@ -29,7 +29,7 @@ STEPS_PER_ITERATION = 4
 """Steps every lane takes in one pool iteration, before the episode starts and trial
 hand-ins that came due: they cost more than a step, and a lane whose episode ended in an
 iteration's first steps waits out the rest (an episode lasts tens of steps). W1's pool on
-one core: 1, 2, 4, 6 steps gave about 1.2, 2.2, 2.8, 3.0 M agent-steps/s."""
+one core: 2.3 M agent-steps/s with one step, 2.8-2.9 M with four."""
 REPORT_EVERY = 1024
 """Iterations between two progress reports from inside a compiled pool."""
 COMPILER_OPTIONS = {"xla_cpu_use_fusion_emitters": False}
