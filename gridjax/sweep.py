@@ -44,9 +44,11 @@ CHUNK_LANES = 4
 pool's tail idles lanes: 256 jobs on 128 lanes kept 73 % of lane-steps useful, 512 jobs
 84 %, 1024 jobs 91 %)."""
 MIN_CHUNKS = 2
-"""Chunks a program's jobs make at least, so that two workers share each program (its
-trials' lengths are unknown before they run: splitting every program balances a batch of
-a fast and a slow one)."""
+"""Chunks a program's jobs make at least when it has at least one job per lane, or is the
+only program of its batch (see :func:`_batches`): two workers then share it, which
+balances a batch of a fast and a slow program (trials' lengths are unknown before they
+run). A smaller program of a batch of several runs whole in one worker, which then
+compiles it alone."""
 TRACE_SLOTS = 8
 """A program's trace capacity is its points' largest, rounded up to a multiple of this, so
 that programs of nearly equal γλ share one compiled pool (each slot costs every step: at
@@ -94,10 +96,13 @@ class _Program:
         self.env_params = _stack([p.env_params() for p in points])
         self.jobs = [(i, trial) for i in range(len(points)) for trial in range(cfg.trials)]
 
-    def chunks(self, chunk_jobs: int) -> list[list[tuple[int, int]]]:
-        """The jobs in chunks of at most ``chunk_jobs``, at least :data:`MIN_CHUNKS` of
-        them, of equal sizes (the last one may be smaller)."""
-        n = min(len(self.jobs), max(MIN_CHUNKS, -(-len(self.jobs) // chunk_jobs)))
+    def chunks(self, alone: bool) -> list[list[tuple[int, int]]]:
+        """The jobs in chunks of at most ``options["chunk_jobs"]``, of equal sizes (the
+        last one may be smaller); at least :data:`MIN_CHUNKS` of them when the program is
+        ``alone`` in its batch or has a job per lane."""
+        jobs, options = len(self.jobs), self.options
+        least = MIN_CHUNKS if alone or jobs >= options["lanes"] else 1
+        n = min(jobs, max(least, -(-jobs // options["chunk_jobs"])))
         size = -(-len(self.jobs) // n)
         return [self.jobs[i:i + size] for i in range(0, len(self.jobs), size)]
 
@@ -196,6 +201,7 @@ class _Task:
     group: int
     program: int
     chunk: int
+    alone: bool    # the only program of its batch
     options: dict
     path: str
 
@@ -205,7 +211,7 @@ def _run_task(task: _Task, sink: Callable, cache: dict) -> tuple[dict, float]:
     cfg = configs.from_dict(task.raw)
     points = [p for p in cfg.points(task.kept) if p.group == task.group]
     program = _programs(points, cfg, task.options)[task.program]
-    chunks = program.chunks(task.options["chunk_jobs"])
+    chunks = program.chunks(task.alone)
     chunk = chunks[task.chunk]
     run_chunk, seconds = program.compiled(len(chunks[0]), cache)
     jobs, optimal, map_seconds = program.job_arrays(chunk, len(chunks[0]), cache)
@@ -342,13 +348,14 @@ def run(cfg: configs.Config, out=None, *, on_progress: Callable | None = None,
                         for p_index, program in enumerate(_programs(
                             [p for p in cfg.points(kept) if p.group == group], cfg, options))]
             tasks = []
+            alone = len(programs) == 1
             for group, p_index, program in programs:
-                for c_index, chunk in enumerate(program.chunks(options["chunk_jobs"])):
+                for c_index, chunk in enumerate(program.chunks(alone)):
                     path = out / "chunks" / f"g{group:02d}-p{p_index:02d}-c{c_index:04d}.npz"
                     expected = np.array([program.points[i].index for i, _ in chunk])
                     if not path.exists():
-                        tasks.append(_Task(cfg.raw, kept, group, p_index, c_index, options,
-                                           str(path)))
+                        tasks.append(_Task(cfg.raw, kept, group, p_index, c_index, alone,
+                                           options, str(path)))
                         continue
                     saved = results.load_arrays(path)
                     if not np.array_equal(saved["point"], expected):
