@@ -45,9 +45,9 @@ class Table:
     """A learner's state. q: float[states·4], Q[state, action] flat; trace: a
     :mod:`traces` trace over it, which holds the current values of the entries it holds
     (``q`` is the whole table after :meth:`TabularQ.flush`, as at a trial's end;
-    :meth:`TabularQ.values` is at any time); forget: float[states·4],
-    FQ's f (empty without forgetting); state: int32, the current state; action: int32, the
-    chosen action."""
+    :meth:`TabularQ.values` is at any time); forget: float[states·4], FQ's f (empty
+    without forgetting); state: int32, the current state; action: int32, the chosen
+    action."""
     q: jax.Array
     trace: object
     forget: jax.Array
