@@ -32,9 +32,9 @@ iteration's first steps waits out the rest (an episode lasts tens of steps). W1'
 one core: 2.3 M agent-steps/s with one step, 2.8-2.9 M with four."""
 REPORT_EVERY = 1024
 """Iterations between two progress reports from inside a compiled pool."""
-COMPILER_OPTIONS = {"xla_cpu_use_fusion_emitters": False}
-if "xla_backend_optimization_level" not in os.environ.get("XLA_FLAGS", ""):
-    COMPILER_OPTIONS["xla_backend_optimization_level"] = 1
+COMPILER_OPTIONS = {"xla_cpu_use_fusion_emitters": False} | (
+    {} if "xla_backend_optimization_level" in os.environ.get("XLA_FLAGS", "")
+    else {"xla_backend_optimization_level": 1})
 """XLA options a pool is compiled with: XLA's older CPU loop emitters run a pool's many
 small per-lane fusions faster (1.1-1.2 M against 0.8-1.0 M agent-steps/s, W1 on one core)
 and compile faster; LLVM's optimisation level 1 (unless ``XLA_FLAGS`` sets one) compiles
@@ -193,7 +193,7 @@ class _Program:
                                  useful_steps=pool.useful_steps + busy.sum(dtype=jnp.uint32),
                                  clock=pool.clock + 1)
 
-        # a loop, not the step written out twice: half the code to compile, as fast
+        # a loop, not the steps written out: a quarter of the code to compile, as fast
         pool = jax.lax.fori_loop(0, STEPS_PER_ITERATION, step, pool)
         pool = jax.lax.cond(pool.lanes.waiting.any(), self._restart_episodes, lambda p: p,
                             pool)

@@ -103,8 +103,8 @@ class _Program:
         jobs, options = len(self.jobs), self.options
         least = MIN_CHUNKS if alone or jobs >= options["lanes"] else 1
         n = min(jobs, max(least, -(-jobs // options["chunk_jobs"])))
-        size = -(-len(self.jobs) // n)
-        return [self.jobs[i:i + size] for i in range(0, len(self.jobs), size)]
+        size = -(-jobs // n)
+        return [self.jobs[i:i + size] for i in range(0, jobs, size)]
 
     def job_arrays(self, chunk: list[tuple[int, int]], rows: int, cache: dict):
         """The chunk's jobs padded to ``rows``, their first maps drawn, and the seconds
