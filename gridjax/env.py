@@ -221,23 +221,36 @@ class GridWorld:
         state = self.start_episode(k_episode, state, params)
         return self.observe(state), state
 
-    def start_episode(self, key, state: EnvState, params: EnvParams, active=True) -> EnvState:
+    def redraw_due(self, state: EnvState, params: EnvParams) -> jax.Array:
+        """Whether the next :meth:`start_episode` redraws the map: a dynamic trial whose
+        ``dynamic_period`` has elapsed (bool; always false with ``dynamic=False``)."""
+        if not self.dynamic:
+            return jnp.asarray(False)
+        episode, period = state.episode + 1, jnp.asarray(params.dynamic_period)
+        return (period > 0) & (episode % jnp.maximum(period, 1) == 0)
+
+    def redraw(self, key, state: EnvState, params: EnvParams, active=True) -> EnvState:
+        """The map redraw of ``start_episode(key, state, params, active)`` alone, keeping
+        start and goal; a map with no path found within the attempt bound keeps the old
+        map and counts a failure. Nothing is drawn unless :meth:`redraw_due` and
+        ``active``."""
+        k_map, _ = jax.random.split(key)
+        due = jnp.asarray(active) & self.redraw_due(state, params)
+        sample = self._sample(k_map, params, state.start, state.goal, due)
+        return state.replace(grid=jnp.where(due & sample.found, sample.grid, state.grid),
+                             map_failures=state.map_failures + (due & ~sample.found))
+
+    def start_episode(self, key, state: EnvState, params: EnvParams, active=True,
+                      redrawn: bool = False) -> EnvState:
         """StartTrial (A.2.5): count the episode, redraw a dynamic map when its period has
-        elapsed (keeping start and goal), and put the agent on a start cell. With ``active``
-        false (traced) the state comes back unchanged and no map is drawn, so under ``vmap``
-        only the lanes whose episode ended pay for a new map."""
-        k_map, k_start = jax.random.split(key)
-        episode = state.episode + 1
-        period = params.dynamic_period
-        grid, failures = state.grid, state.map_failures
-        if self.dynamic:
-            redraw = (jnp.asarray(active) & (jnp.asarray(period) > 0)
-                      & (episode % jnp.maximum(period, 1) == 0))
-            sample = self._sample(k_map, params, state.start, state.goal, redraw)
-            grid = jnp.where(redraw & sample.found, sample.grid, grid)
-            failures = failures + (redraw & ~sample.found)
-        new = state.replace(grid=grid, position=_choose_start(k_start, grid),
-                            time=jnp.int32(0), episode=episode, map_failures=failures)
+        elapsed (:meth:`redraw`; ``redrawn``, static, says it has been done already, with
+        this ``key``), and put the agent on a start cell. With ``active`` false (traced)
+        the state comes back unchanged and no map is drawn, so under ``vmap`` only the
+        lanes whose episode ended pay for a new map."""
+        _, k_start = jax.random.split(key)
+        drawn = state if redrawn else self.redraw(key, state, params, active)
+        new = drawn.replace(position=_choose_start(k_start, drawn.grid), time=jnp.int32(0),
+                            episode=state.episode + 1)
         if active is True:  # nothing to select: unchanged fields stay the same arrays
             return new
         return jax.tree_util.tree_map(lambda a, b: jnp.where(active, a, b), new, state)

@@ -154,8 +154,25 @@ class _Program:
                                 size=restart_slots(lanes, env.height, env.width),
                                 fill_value=lanes)
         taken = _take(pool.lanes, chosen)
-        restarted = jax.vmap(self.trial.next_episode)(taken)
+        dynamic = self.trial.env.dynamic
+        redrawn = self._redraw_maps(taken, chosen < lanes) if dynamic else taken
+        restarted = jax.vmap(lambda lane: self.trial.next_episode(lane, redrawn=dynamic))(
+            redrawn)
         return pool._replace(lanes=_put(pool.lanes, chosen, restarted, taken))
+
+    def _redraw_maps(self, lanes: Lane, valid) -> Lane:
+        """The maps due for ``lanes`` (those ``valid``) drawn one lane at a time: a map draw
+        is loops (blobs, then a BFS) that under ``vmap`` run every lane for as long as the
+        longest, so a batch of 12 lanes costs about 12 draws even when one is due."""
+        def draw(carry):
+            lanes, due = carry
+            i = jnp.argmax(due)
+            env = self.trial.redraw(_take(lanes, i)).env
+            return lanes._replace(env=_put(lanes.env, i, env)), due.at[i].set(False)
+
+        due = valid & jax.vmap(self.trial.redraw_due)(lanes)
+        lanes, _ = jax.lax.while_loop(lambda carry: carry[1].any(), draw, (lanes, due))
+        return lanes
 
     def _hand_in(self, pool: _Pool, chosen) -> _Pool:
         """Write the results of the lanes ``chosen`` (out of range: none) at their jobs."""

@@ -98,11 +98,25 @@ class Trial:
         state = self.learner.end_episode(lane.agent, lane.agent_params)
         return lane._replace(agent=self.learner.flush(state))
 
-    def next_episode(self, lane: Lane) -> Lane:
-        """End-of-episode learning, then StartTrial (A.2.5) for the next episode."""
+    def _episode_keys(self, lane: Lane):
+        """The keys of the next episode's start: the environment's and the agent's."""
+        return jax.random.split(jax.random.fold_in(lane.key, 2 * lane.t + 1))
+
+    def redraw_due(self, lane: Lane) -> jax.Array:
+        """Whether :meth:`next_episode` draws a new map (see :meth:`GridWorld.redraw_due`)."""
+        return self.env.redraw_due(lane.env, lane.env_params)
+
+    def redraw(self, lane: Lane) -> Lane:
+        """The map redraw of :meth:`next_episode` alone; then call it with ``redrawn``."""
+        k_env, _ = self._episode_keys(lane)
+        return lane._replace(env=self.env.redraw(k_env, lane.env, lane.env_params))
+
+    def next_episode(self, lane: Lane, redrawn: bool = False) -> Lane:
+        """End-of-episode learning, then StartTrial (A.2.5) for the next episode; with
+        ``redrawn`` (static) its map redraw has been done by :meth:`redraw`."""
         learner, params = self.learner, lane.agent_params
-        k_env, k_agent = jax.random.split(jax.random.fold_in(lane.key, 2 * lane.t + 1))
+        k_env, k_agent = self._episode_keys(lane)
         state = learner.end_episode(lane.agent, params)
-        env_state = self.env.start_episode(k_env, lane.env, lane.env_params)
+        env_state = self.env.start_episode(k_env, lane.env, lane.env_params, redrawn=redrawn)
         state = learner.start_episode(k_agent, state, params, env_state)
         return lane._replace(env=env_state, agent=state, waiting=jnp.asarray(False))

@@ -61,6 +61,36 @@ def test_a_trial_gives_the_same_steps_alone_in_a_pool_of_ten_thousand_and_on_oth
     assert [s for _, s in reports] == sorted(s for _, s in reports)
 
 
+def by_hand(trial: Trial, jobs_: pool.Jobs):
+    """Each job's trial run alone, step by step, with :meth:`Trial.next_episode` doing the
+    whole of every episode start (the pool does a dynamic map's redraw apart)."""
+    def alone(job):
+        lane = trial.begin(job.key, job.grid, job.agent_params, job.env_params,
+                           agent_state=job.agent_state)
+        step = lambda lane: jax.lax.cond(lane.waiting, trial.next_episode, lambda x: x,
+                                         trial.step(lane))
+        return trial.finish(jax.lax.while_loop(trial.running, step, lane))
+
+    return jax.jit(jax.vmap(alone))(jobs_)
+
+
+def test_a_dynamic_trial_draws_the_maps_its_environment_would_in_a_pool():
+    """The pool draws the maps due one lane at a time, before the vmapped episode starts;
+    short capped episodes make several lanes wait at once."""
+    n, episodes = 5, 4
+    params = EnvParams(max_steps=12, dynamic_period=1, density=0.2)
+    dynamic = jobs(n, seed=5)._replace(
+        env_params=jax.tree_util.tree_map(lambda x: jnp.broadcast_to(x, (n,)), params))
+    out = pool.run_pool(dynamic, AGENT, episodes, 8, 8, dynamic=True, lanes=3,
+                        keep_final=True)
+    expected = by_hand(Trial(AGENT, episodes, 8, 8, dynamic=True), dynamic)
+    np.testing.assert_array_equal(np.asarray(out.env.grid), np.asarray(expected.env.grid))
+    np.testing.assert_array_equal(np.asarray(out.steps), np.asarray(expected.steps))
+    assert (np.asarray(out.env.episode) == episodes).all()
+    changed = (np.asarray(out.env.grid) != np.asarray(dynamic.grid)).any(axis=(1, 2))
+    assert changed.all()  # every trial ended on a map of its own drawing
+
+
 def test_lane_widths():
     assert pool.lane_widths(128, 1000, 16) == (128, 16)
     assert pool.lane_widths(128, 40, 16) == (40, 16)
@@ -79,16 +109,7 @@ def test_a_job_with_an_agent_state_runs_as_a_trial_begun_from_it():
                            agent_state=trained.agent)
     out = pool.run_pool(again, AGENT, EPISODES, 8, 8, dynamic=False, lanes=3, narrowest=2,
                         keep_final=True)
-    trial = Trial(AGENT, EPISODES, 8, 8, dynamic=False)
-
-    def alone(job):
-        lane = trial.begin(job.key, job.grid, job.agent_params, job.env_params,
-                           agent_state=job.agent_state)
-        step = lambda lane: jax.lax.cond(lane.waiting, trial.next_episode, lambda x: x,
-                                         trial.step(lane))
-        return trial.finish(jax.lax.while_loop(trial.running, step, lane))
-
-    expected = jax.jit(jax.vmap(alone))(again)
+    expected = by_hand(Trial(AGENT, EPISODES, 8, 8, dynamic=False), again)
     np.testing.assert_array_equal(np.asarray(out.steps), np.asarray(expected.steps))
     # The tables agree to rounding: the two programs are compiled differently.
     np.testing.assert_allclose(np.asarray(out.agent.q), np.asarray(expected.agent.q),
