@@ -158,6 +158,8 @@ class _Program:
         redrawn = self._redraw_maps(taken, chosen < lanes) if dynamic else taken
         restarted = jax.vmap(lambda lane: self.trial.next_episode(lane, redrawn=dynamic))(
             redrawn)
+        # against ``taken``, not ``redrawn``: a grid drawn apart comes back as is, and must
+        # still be written
         return pool._replace(lanes=_put(pool.lanes, chosen, restarted, taken))
 
     def _redraw_maps(self, lanes: Lane, valid) -> Lane:
