@@ -84,13 +84,17 @@ class EnvState:
 
 
 def _choose_start(key, grid: jax.Array) -> jax.Array:
-    """A start cell drawn uniformly, or with none an empty cell (StartTrial, A.2.5)."""
+    """A start cell drawn uniformly, or with none an empty cell (StartTrial, A.2.5): the
+    candidate of rank ⌊u·count⌋ in row-major order, found row first, then column (two
+    short cumulative sums: one over the whole map cost a pool's episode starts more than
+    the rest of them)."""
     starts = grid == maps.START
-    candidates = jnp.where(starts.any(), starts, grid == maps.EMPTY).ravel()
-    count = jnp.cumsum(candidates)
-    pick = jnp.floor(jax.random.uniform(key) * count[-1]).astype(count.dtype)
-    flat = jnp.searchsorted(count, pick, side="right")
-    return jnp.stack(jnp.divmod(flat, grid.shape[1])).astype(jnp.int32)
+    candidates = jnp.where(starts.any(), starts, grid == maps.EMPTY).astype(jnp.int32)
+    up_to_row = jnp.cumsum(candidates.sum(axis=1))
+    pick = jnp.floor(jax.random.uniform(key) * up_to_row[-1]).astype(jnp.int32)
+    row = jnp.argmax(up_to_row > pick)
+    up_to_cell = up_to_row[row] - candidates[row].sum() + jnp.cumsum(candidates[row])
+    return jnp.stack([row, jnp.argmax(up_to_cell > pick)]).astype(jnp.int32)
 
 
 def _distinct_cells(key, height: int, width: int):
@@ -234,6 +238,8 @@ class GridWorld:
         start and goal; a map with no path found within the attempt bound keeps the old
         map and counts a failure. Nothing is drawn unless :meth:`redraw_due` and
         ``active``."""
+        if not self.dynamic:
+            return state
         k_map, _ = jax.random.split(key)
         due = jnp.asarray(active) & self.redraw_due(state, params)
         sample = self._sample(k_map, params, state.start, state.goal, due)
