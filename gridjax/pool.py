@@ -46,12 +46,17 @@ class Jobs(NamedTuple):
     """The trials of a pool, one row each: the trial's key, its parameters and its first
     map (int8[J, H, W]); optionally ``agent_state``, the learner state (its value tables,
     leaves [J, ...]) each trial starts from instead of InitAgent's fresh one (see
-    :meth:`Trial.begin`). ``None``, the default, starts every trial fresh."""
+    :meth:`Trial.begin`; ``None``, the default, starts every trial fresh), and
+    ``priority`` ([J], numbers), an estimate of each trial's length: lanes take the jobs
+    of highest priority first (ties and the default ``None`` in row order), so that the
+    longest trials do not start last and run alone in the pool's tail. The order changes
+    no trial's result."""
     key: jax.Array
     agent_params: object
     env_params: EnvParams
     grid: jax.Array
     agent_state: object = None
+    priority: jax.Array = None
 
 
 class PoolResult(NamedTuple):
@@ -68,7 +73,8 @@ class PoolResult(NamedTuple):
 class _Pool(NamedTuple):
     lanes: Lane
     job: jax.Array          # int32[L], the job a lane runs, -1 for none
-    next_job: jax.Array
+    next_job: jax.Array     # jobs handed out, in ``order``
+    order: jax.Array        # int32[J], the jobs in the order lanes take them
     steps: jax.Array
     final: object
     useful_steps: jax.Array
@@ -77,10 +83,11 @@ class _Pool(NamedTuple):
 
 def restart_slots(lanes: int, height: int, width: int) -> int:
     """Lanes a batch starts a new episode for in one iteration: about the episodes that end
-    in an iteration's steps when an episode lasts ``height + width`` steps (the shortest
-    take about half that); a lane beyond them waits one iteration (its result is
-    unchanged)."""
-    return min(lanes, 4 + STEPS_PER_ITERATION * lanes // (height + width))
+    in an iteration's steps when an episode lasts a third of ``height + width`` steps (as
+    a learnt one does, about the shortest path); a lane beyond them waits one iteration
+    (its result is unchanged). W1's pool on one core: 12 slots 3.2 M agent-steps/s at
+    87 % utilisation, 20 slots 3.3 M at 93 %, 28 slots 3.5 M at 93 %, 40 slots 3.2 M."""
+    return min(lanes, 4 + 3 * STEPS_PER_ITERATION * lanes // (height + width))
 
 
 def trial_slots(lanes: int) -> int:
@@ -194,8 +201,9 @@ class _Program:
         (chosen,) = jnp.nonzero(ended, size=trial_slots(width), fill_value=width)
         valid = chosen < width
         pool = self._hand_in(pool, chosen)
-        new_job = pool.next_job + jnp.cumsum(valid, dtype=jnp.int32) - 1
-        gets_job = valid & (new_job < n_jobs)
+        rank = pool.next_job + jnp.cumsum(valid, dtype=jnp.int32) - 1
+        gets_job = valid & (rank < n_jobs)
+        new_job = pool.order[jnp.minimum(rank, pool.order.shape[0] - 1)]
         new_lanes = self.start(jobs, new_job, gets_job)
         return pool._replace(
             lanes=_put(pool.lanes, chosen, new_lanes), job=pool.job.at[chosen].set(
@@ -241,13 +249,14 @@ class _Program:
     def run(self, jobs: Jobs, n_jobs, widths: tuple) -> PoolResult:
         n_rows = jobs.key.shape[0]
         lanes = widths[0]
-        job = jnp.where(jnp.arange(lanes) < n_jobs, jnp.arange(lanes), -1)
+        order = _order(jobs.priority, n_jobs, n_rows)
+        job = jnp.where(jnp.arange(lanes) < n_jobs, order[:lanes], -1)
         first = self.start(jobs, job, job >= 0)
         final = None
         if self.keep_final:
             final = jax.tree_util.tree_map(
                 lambda x: jnp.zeros((n_rows,) + x.shape[1:], x.dtype), (first.agent, first.env))
-        pool = _Pool(first, job, jnp.minimum(n_jobs, lanes),
+        pool = _Pool(first, job, jnp.minimum(n_jobs, lanes), order,
                      jnp.zeros((n_rows, self.trial.n_episodes), jnp.int32),
                      final,
                      jnp.uint32(0), jnp.int32(0))
@@ -272,6 +281,16 @@ class _Program:
         lane_steps = sum(n.astype(jnp.float32) * w for n, w in zip(spans, widths))
         return PoolResult(pool.steps, agent, env,
                           pool.useful_steps, lane_steps)
+
+
+def _order(priority, n_jobs, n_rows: int) -> jax.Array:
+    """The rows by decreasing ``priority`` (stable; ``None``: row order), the padding rows
+    (from ``n_jobs`` on) last."""
+    rows = jnp.arange(n_rows, dtype=jnp.int32)
+    if priority is None:
+        return rows
+    rank = jnp.where(rows < n_jobs, -jnp.asarray(priority, jnp.float32), jnp.inf)
+    return jnp.argsort(rank, stable=True).astype(jnp.int32)
 
 
 def _run(jobs: Jobs, n_jobs, agent_kind: Agent, n_episodes: int, height: int, width: int,
@@ -364,11 +383,13 @@ def run_trials(keys, grids, agent: Agent, env_params: EnvParams, n_episodes: int
     Concrete maps are checked first (see :func:`maps.check_playable`)."""
     grids = _as_grid(grids)
     n = keys.shape[0]
-    jobs = Jobs(keys, _broadcast(agent.params, n), _broadcast(env_params, n),
-                grid=jnp.broadcast_to(grids, (n,) + grids.shape[-2:]))
+    grids = jnp.broadcast_to(grids, (n,) + grids.shape[-2:])
+    optimal = _optimal_distances(grids)
+    jobs = Jobs(keys, _broadcast(agent.params, n), _broadcast(env_params, n), grid=grids,
+                priority=optimal)
     result = run_pool(jobs, agent, n_episodes, *grids.shape[-2:],
                       dynamic=may_be_dynamic(env_params), lanes=lanes, keep_final=True)
-    return TrialResult(result.steps, _optimal_distances(jobs.grid), result.agent, result.env)
+    return TrialResult(result.steps, optimal, result.agent, result.env)
 
 
 def run_trial(key, grid, agent: Agent, env_params: EnvParams, n_episodes: int) -> TrialResult:

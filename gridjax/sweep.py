@@ -97,14 +97,14 @@ class _Program:
         self.jobs = [(i, trial) for i in range(len(points)) for trial in range(cfg.trials)]
 
     def chunks(self, alone: bool) -> list[list[tuple[int, int]]]:
-        """The jobs in chunks of at most ``options["chunk_jobs"]``, of equal sizes (the
-        last one may be smaller); at least :data:`MIN_CHUNKS` of them when the program is
+        """The jobs in chunks of at most ``options["chunk_jobs"]``, dealt out in turn (so
+        each chunk holds every point's share, and the chunks cost about the same; the
+        first is the largest); at least :data:`MIN_CHUNKS` of them when the program is
         ``alone`` in its batch or has a job per lane."""
         jobs, options = len(self.jobs), self.options
         least = MIN_CHUNKS if alone or jobs >= options["lanes"] else 1
         n = min(jobs, max(least, -(-jobs // options["chunk_jobs"])))
-        size = -(-jobs // n)
-        return [self.jobs[i:i + size] for i in range(0, jobs, size)]
+        return [self.jobs[i::n] for i in range(n)]
 
     def job_arrays(self, chunk: list[tuple[int, int]], rows: int, cache: dict):
         """The chunk's jobs padded to ``rows``, their first maps drawn, and the seconds
@@ -129,7 +129,7 @@ class _Program:
                 f"{point.env['max_attempts']} attempts on a {height}x{width} map (point "
                 f"{point.index}, {point.values or 'the base point'}); lower it")
         jobs = pool.Jobs(trial_keys(self.cfg.seed, index, trial), take(self.agent_params),
-                         env_params, sample.grid)
+                         env_params, sample.grid, priority=optimal)
         return jobs, np.asarray(optimal), seconds
 
     def compiled(self, rows: int, cache: dict):
@@ -172,7 +172,7 @@ def _map_generator(keys, env_params, point: configs.Point, cache: dict):
     if key in cache:
         return cache[key], 0.0
     start = time.perf_counter()
-    cache[key] = _draw_maps.lower(keys, env_params, **static).compile()
+    cache[key] = _draw_maps.lower(keys, env_params, **static).compile(pool.COMPILER_OPTIONS)
     return cache[key], time.perf_counter() - start
 
 

@@ -91,6 +91,19 @@ def test_a_dynamic_trial_draws_the_maps_its_environment_would_in_a_pool():
     assert changed.all()  # every trial ended on a map of its own drawing
 
 
+def test_lanes_take_the_jobs_of_highest_priority_first_and_no_result_changes():
+    order = pool._order(jnp.array([3, 9, 3, 7, 9, 1]), 5, 6)  # the last row is padding
+    np.testing.assert_array_equal(np.asarray(order), [1, 4, 3, 0, 2, 5])
+    np.testing.assert_array_equal(np.asarray(pool._order(None, 2, 4)), [0, 1, 2, 3])
+    some = jobs(7, seed=8)
+    plain = pool.run_pool(some, AGENT, EPISODES, 8, 8, dynamic=False, lanes=2, narrowest=1)
+    for priority in (jnp.arange(7), -jnp.arange(7), jnp.array([2, 0, 5, 5, 1, 9, 0])):
+        ordered = pool.run_pool(some._replace(priority=priority), AGENT, EPISODES, 8, 8,
+                                dynamic=False, lanes=2, narrowest=1)
+        np.testing.assert_array_equal(np.asarray(ordered.steps), np.asarray(plain.steps))
+        assert int(ordered.useful_steps) == int(plain.useful_steps)
+
+
 def test_lane_widths():
     assert pool.lane_widths(128, 1000, 16) == (128, 16)
     assert pool.lane_widths(128, 40, 16) == (40, 16)
