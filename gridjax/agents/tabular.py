@@ -8,6 +8,8 @@ Per step from (s, a) to s′ with reward r (A.2.10):
   e ← (γλ)·e if a′ = a* else e ← 0.
 Forgetting (FQ, A.2.5, A.2.10) also sets f[s, a] = 1, and at each episode start, after the
 first action is chosen, Q ← Q∘f and f ← μ, so the values of pairs not visited decay to 0.
+Here f is kept as the episode of each pair's last visit (f = 1 for the pairs visited in the
+episode that ended, μ for the others), so an episode start writes Q alone.
 """
 
 from __future__ import annotations
@@ -45,12 +47,14 @@ class Table:
     """A learner's state. q: float[states·4], Q[state, action] flat; trace: a
     :mod:`traces` trace over it, which holds the current values of the entries it holds
     (``q`` is the whole table after :meth:`TabularQ.flush`, as at a trial's end;
-    :meth:`TabularQ.values` is at any time); forget: float[states·4], FQ's f (empty
-    without forgetting); state: int32, the current state; action: int32, the chosen
+    :meth:`TabularQ.values` is at any time); visited: int32[states·4], FQ's f as the
+    episode in which each entry was last visited (empty without forgetting); episodes:
+    int32, episodes begun; state: int32, the current state; action: int32, the chosen
     action."""
     q: jax.Array
     trace: object
-    forget: jax.Array
+    visited: jax.Array
+    episodes: jax.Array
     state: jax.Array
     action: jax.Array
 
@@ -83,8 +87,8 @@ class TabularQ:
         trace = (traces.empty_dense(self.size) if self.trace == "dense"
                  else traces.empty_sparse(self.capacity, self.size))
         return Table(q=jnp.zeros(self.size, dtype), trace=trace,
-                     forget=jnp.ones(self.size if self.forgetting else 0, dtype),
-                     state=jnp.int32(0), action=jnp.int32(0))
+                     visited=jnp.zeros(self.size if self.forgetting else 0, jnp.int32),
+                     episodes=jnp.int32(0), state=jnp.int32(0), action=jnp.int32(0))
 
     def row(self, table: Table, state) -> jax.Array:
         """Q[state, :]."""
@@ -114,13 +118,14 @@ class TabularQ:
         state = jnp.asarray(state, jnp.int32)
         if action is None:
             action = self.choose(key, self.row(table, state), params.epsilon)
-        q, forget, trace = table.q, table.forget, table.trace
-        if self.forgetting:
-            q, forget = traces.write_back(q, trace) * forget, jnp.full_like(forget, params.mu)
+        q, trace = table.q, table.trace
+        if self.forgetting:  # Q ← Q∘f; f ← μ is then implied: no entry has this episode's stamp
+            forget = jnp.where(table.visited == table.episodes, 1, params.mu).astype(q.dtype)
+            q = traces.write_back(q, trace) * forget
             trace = traces.reload(q, trace)
         if not self.keep_traces_between_episodes:
             trace = traces.clear(trace)
-        return table.replace(q=q, forget=forget, trace=trace, state=state,
+        return table.replace(q=q, trace=trace, episodes=table.episodes + 1, state=state,
                              action=jnp.asarray(action, jnp.int32))
 
     def flush(self, table: Table) -> Table:
@@ -143,13 +148,13 @@ class TabularQ:
         delta = reward + params.gamma * row[best] - traces.read(table.q, table.trace, entry)
         q, trace = traces.update(table.q, table.trace, entry,
                                  jnp.where(active, params.alpha * delta, 0))
-        forget = table.forget
-        if self.forgetting:
-            forget = forget.at[entry].set(jnp.where(active, 1, forget[entry]))
+        visited = table.visited
+        if self.forgetting:  # f[s, a] = 1
+            visited = visited.at[entry].set(jnp.where(active, table.episodes, visited[entry]))
         trace = traces.decay_or_clear(trace, new_action == best, params.gamma * params.lam)
         keep = lambda new, old: jax.tree_util.tree_map(
             lambda a, b: jnp.where(active, a, b), new, old)
-        return table.replace(q=q, forget=forget, trace=keep(trace, table.trace),
+        return table.replace(q=q, visited=visited, trace=keep(trace, table.trace),
                              state=keep(new_state, table.state),
                              action=keep(new_action, table.action))
 
