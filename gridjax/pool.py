@@ -2,10 +2,10 @@
 trials of one agent kind and map size, whatever their parameters.
 
 Each lane runs one trial at a time; a lane whose trial ends hands its steps to the results
-and takes the next job of the pool. When no jobs are left and at most half the lanes are
-busy, the busy ones are gathered into a batch half as wide, so the tail of long trials does
-not hold idle lanes. Episode and trial starts, the rare work, run only for the few lanes
-that need them. A trial's result depends only on its job (key, map, parameters), never on
+and takes the next job of the pool, those expected to last longest first. When no jobs are
+left and few lanes are busy, the busy ones are gathered into a narrower batch, so the tail
+of long trials does not hold idle lanes. Episode and trial starts, the rare work, run only
+for the few lanes that need them. A trial's result depends only on its job (key, map, parameters), never on
 the lane that ran it, the lane count or the pool's size.
 """
 

@@ -41,8 +41,8 @@ NARROW_FROM = 10_000
 costs a second compiled loop, worth it only when the run is long."""
 CHUNK_LANES = 4
 """Jobs per chunk at most, in lanes: a chunk's lanes run about this many trials each (a
-pool's tail idles lanes: 256 jobs on 128 lanes kept 73 % of lane-steps useful, 512 jobs
-84 %, 1024 jobs 91 %)."""
+pool's tail idles lanes: in row order, 256 jobs on 128 lanes kept 73 % of lane-steps
+useful, 512 jobs 84 %, 1024 jobs 91 %; longest first, 500 jobs 93 %)."""
 MIN_CHUNKS = 2
 """Chunks a program's jobs make at least when it has at least one job per lane, or is the
 only program of its batch (see :func:`_batches`): two workers then share it, which
