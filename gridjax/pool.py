@@ -5,8 +5,8 @@ Each lane runs one trial at a time; a lane whose trial ends hands its steps to t
 and takes the next job of the pool, those expected to last longest first. When no jobs are
 left and few lanes are busy, the busy ones are gathered into a narrower batch, so the tail
 of long trials does not hold idle lanes. Episode and trial starts, the rare work, run only
-for the few lanes that need them. A trial's result depends only on its job (key, map, parameters), never on
-the lane that ran it, the lane count or the pool's size.
+for the few lanes that need them. A trial's result depends only on its job (key, map,
+parameters), never on the lane that ran it, the lane count or the pool's size.
 """
 
 from __future__ import annotations
@@ -194,13 +194,16 @@ class _Program:
             pool = pool._replace(final=_put(pool.final, target, (lanes.agent, lanes.env)))
         return pool
 
-    def _finish_trials(self, pool: _Pool, jobs: Jobs, n_jobs) -> _Pool:
-        """Hand in the lanes whose trial ended, and give them the next jobs."""
+    def _finish_trials(self, pool: _Pool, jobs: Jobs, n_jobs, hand_out: bool) -> _Pool:
+        """Hand in the lanes whose trial ended, and give them the next jobs unless not
+        ``hand_out`` (static: none are left)."""
         width = pool.job.shape[0]
         ended = (pool.job >= 0) & ~jax.vmap(self.trial.running)(pool.lanes)
         (chosen,) = jnp.nonzero(ended, size=trial_slots(width), fill_value=width)
         valid = chosen < width
         pool = self._hand_in(pool, chosen)
+        if not hand_out:
+            return pool._replace(job=pool.job.at[chosen].set(-1, mode="drop"))
         rank = pool.next_job + jnp.cumsum(valid, dtype=jnp.int32) - 1
         gets_job = valid & (rank < n_jobs)
         new_job = pool.order[jnp.minimum(rank, pool.order.shape[0] - 1)]
@@ -210,9 +213,10 @@ class _Program:
                 jnp.where(gets_job, new_job, -1), mode="drop"),
             next_job=jnp.minimum(pool.next_job + valid.sum(dtype=jnp.int32), n_jobs))
 
-    def advance(self, pool: _Pool, jobs: Jobs, n_jobs) -> _Pool:
-        """:data:`STEPS_PER_ITERATION` steps of every lane, then the episode and trial
-        starts that are due."""
+    def advance(self, pool: _Pool, jobs: Jobs, n_jobs, hand_out: bool) -> _Pool:
+        """:data:`STEPS_PER_ITERATION` steps of every lane, then the episode starts and trial
+        hand-ins that are due, and new jobs for the lanes handed in when ``hand_out``
+        (static)."""
         def step(_, pool: _Pool) -> _Pool:
             busy = ((pool.job >= 0) & jax.vmap(self.trial.running)(pool.lanes)
                     & ~pool.lanes.waiting)
@@ -226,7 +230,8 @@ class _Program:
                             pool)
         if self.pooled:
             ended = (pool.job >= 0) & ~jax.vmap(self.trial.running)(pool.lanes)
-            pool = jax.lax.cond(ended.any(), lambda p: self._finish_trials(p, jobs, n_jobs),
+            pool = jax.lax.cond(ended.any(),
+                                lambda p: self._finish_trials(p, jobs, n_jobs, hand_out),
                                 lambda p: p, pool)
         if self.report:
             jax.lax.cond(pool.clock % (REPORT_EVERY * STEPS_PER_ITERATION) == 0,
@@ -266,8 +271,12 @@ class _Program:
                 busy = self.busy(pool).sum()
                 return (busy > 0) & ~((pool.next_job >= n_jobs) & (busy <= narrower))
 
+            # a narrower batch starts when no jobs are left: its loop holds no trial starts
+            hand_out = width == widths[0]
             before = pool.clock
-            pool = jax.lax.while_loop(going, lambda p: self.advance(p, jobs, n_jobs), pool)
+            pool = jax.lax.while_loop(
+                going, lambda p, hand_out=hand_out: self.advance(p, jobs, n_jobs, hand_out),
+                pool)
             spans.append(pool.clock - before)
             if not narrower:
                 break
@@ -312,13 +321,21 @@ _run_nested = jax.jit(_run, static_argnames=_STATIC)
 inside another function's ``jit`` (whose options it takes)."""
 
 
+NARROWING = 8
+"""How much narrower each batch width of a pool's tail is than the one before."""
+
+
 def lane_widths(lanes: int, n_rows: int, narrowest: int | None = None) -> tuple:
     """The batch widths a pool runs at: ``lanes`` (at most one per job), then, if
-    ``narrowest`` is smaller, that width for the tail. Each width compiles its own loop, so
-    a pool has at most two."""
-    lanes = max(1, min(lanes, n_rows))
-    narrowest = lanes if narrowest is None else max(1, min(narrowest, lanes))
-    return (lanes,) if narrowest >= lanes else (lanes, narrowest)
+    ``narrowest`` is smaller, widths :data:`NARROWING` times narrower down to it for the
+    tail. Each width compiles its own loop (one without trial starts: 1.5-2 s for W1's
+    program); a trial stuck for all its episodes runs about twice as fast on 4 lanes as
+    on 16 (3.1-4.1 against 7.6-7.8 µs per step)."""
+    widths = [max(1, min(lanes, n_rows))]
+    narrowest = widths[0] if narrowest is None else max(1, min(narrowest, widths[0]))
+    while widths[-1] > narrowest:
+        widths.append(max(narrowest, widths[-1] // NARROWING))
+    return tuple(widths)
 
 
 def _static(agent: Agent, n_episodes: int, height: int, width: int, n_rows: int, *,

@@ -35,7 +35,7 @@ from gridjax.agents import Agent
 from gridjax.env import GridWorld
 
 DEFAULT_LANES = 128
-DEFAULT_NARROWEST = 16
+DEFAULT_NARROWEST = 4
 NARROW_FROM = 10_000
 """Trial-episodes in a chunk from which its pool narrows for the tail: a second batch width
 costs a second compiled loop, worth it only when the run is long."""

@@ -38,7 +38,7 @@ def test_a_trial_gives_the_same_steps_alone_in_a_pool_of_ten_thousand_and_on_oth
     reports = []
     with pool.reporting(lambda done, steps: reports.append((done, steps))):
         big = pool.run_pool(many, AGENT, EPISODES, 8, 8, dynamic=False, lanes=64,
-                            narrowest=8, report=True)
+                            narrowest=1, report=True)
     steps = np.asarray(big.steps)
     assert (steps >= 1).all() and (steps <= 61).all()
     assert int(big.useful_steps) == steps.sum()
@@ -106,6 +106,8 @@ def test_lanes_take_the_jobs_of_highest_priority_first_and_no_result_changes():
 
 def test_lane_widths():
     assert pool.lane_widths(128, 1000, 16) == (128, 16)
+    assert pool.lane_widths(128, 1000, 4) == (128, 16, 4)
+    assert pool.lane_widths(128, 1000, 1) == (128, 16, 2, 1)
     assert pool.lane_widths(128, 40, 16) == (40, 16)
     assert pool.lane_widths(128, 40) == (40,)
     assert pool.lane_widths(128, 10, 16) == (10,)
