@@ -352,13 +352,14 @@ def run(cfg: configs.Config, out=None, *, on_progress: Callable | None = None,
             for group, p_index, program in programs:
                 for c_index, chunk in enumerate(program.chunks(alone)):
                     path = out / "chunks" / f"g{group:02d}-p{p_index:02d}-c{c_index:04d}.npz"
-                    expected = np.array([program.points[i].index for i, _ in chunk])
                     if not path.exists():
                         tasks.append(_Task(cfg.raw, kept, group, p_index, c_index, alone,
                                            options, str(path)))
                         continue
                     saved = results.load_arrays(path)
-                    if not np.array_equal(saved["point"], expected):
+                    expected = [program.points[i].index for i, _ in chunk], [t for _, t in chunk]
+                    if not all(np.array_equal(saved[name], jobs)
+                               for name, jobs in zip(("point", "trial"), expected)):
                         raise ValueError(f"results: {path} belongs to another sweep; "
                                          f"remove {out} or choose another --out")
                     chunk_results.append(saved)

@@ -4,6 +4,7 @@ validate, resume after SIGKILL, atomic writes and bad input."""
 import csv
 import json
 import os
+import shutil
 import signal
 import subprocess
 import sys
@@ -154,6 +155,18 @@ def test_worker_processes_give_the_same_results(quick, tmp_path):
     assert results.load(again).manifest["compile_s"] == 0
     with pytest.raises(ValueError, match="workers: -1"):
         sweep.Workers(-1)
+
+
+def test_a_chunk_file_of_other_jobs_is_refused_on_resume(quick, tmp_path):
+    """A chunk file holding other trials of the same points (a sweep cut into chunks
+    another way) is refused, not merged into the results."""
+    out = tmp_path / "copy"
+    shutil.copytree(quick[0], out)
+    path = sorted((out / "chunks").glob("*.npz"))[0]
+    saved = results.load_arrays(path)
+    results.save_arrays(path, **dict(saved, trial=saved["trial"][::-1]))
+    with pytest.raises(ValueError, match="belongs to another sweep"):
+        sweep.run(sweep.load_config(ROOT / "sweeps/quick.toml"), out, workers=0)
 
 
 def test_a_results_directory_of_another_config_is_refused(tmp_path):
