@@ -238,7 +238,7 @@ class GridWorld:
         start and goal; a map with no path found within the attempt bound keeps the old
         map and counts a failure. Nothing is drawn unless :meth:`redraw_due` and
         ``active``."""
-        if not self.dynamic:
+        if not self.dynamic:  # no map generator in a static gridworld's programs
             return state
         k_map, _ = jax.random.split(key)
         due = jnp.asarray(active) & self.redraw_due(state, params)

@@ -357,9 +357,8 @@ def run(cfg: configs.Config, out=None, *, on_progress: Callable | None = None,
                                            options, str(path)))
                         continue
                     saved = results.load_arrays(path)
-                    expected = [program.points[i].index for i, _ in chunk], [t for _, t in chunk]
-                    if not all(np.array_equal(saved[name], jobs)
-                               for name, jobs in zip(("point", "trial"), expected)):
+                    jobs = [(program.points[i].index, trial) for i, trial in chunk]
+                    if list(zip(saved["point"].tolist(), saved["trial"].tolist())) != jobs:
                         raise ValueError(f"results: {path} belongs to another sweep; "
                                          f"remove {out} or choose another --out")
                     chunk_results.append(saved)
