@@ -41,6 +41,24 @@ and compile faster; LLVM's optimisation level 1 (unless ``XLA_FLAGS`` sets one) 
 faster again and runs no slower than the default (W1's pool on one core: 8.8 → 6.4 s,
 2.06 → 2.36 M agent-steps/s)."""
 
+SMALL_LOOPS_FLAG = ("--xla_backend_extra_options="
+                    "xla_cpu_small_while_loop_byte_threshold=1000000000000")
+"""The ``XLA_FLAGS`` entry that lets XLA's CPU compiler emit a loop as one kernel (its small
+while-loop hoisting, by default only for loops that move under 1 kB), where XLA otherwise
+runs each operation of each iteration as a separate task: a narrow batch then steps in a
+fraction of the time (a 4-lane bare step 3.5 → 1.3 µs, one lane 2.9 → 1.1 µs), which is
+what a trial stuck for all its episodes waits on. XLA reads ``XLA_FLAGS`` once, when JAX
+starts its backend; sweep workers set it (see :func:`with_small_loops`). A loop holding a
+host callback or a library fusion (XLA's YNNPACK fusions, found in a 128-lane step) stays
+as it is."""
+
+
+def with_small_loops(xla_flags: str) -> str:
+    """``xla_flags`` with :data:`SMALL_LOOPS_FLAG`, unless it sets backend options itself."""
+    if "xla_backend_extra_options" in xla_flags:
+        return xla_flags
+    return f"{xla_flags} {SMALL_LOOPS_FLAG}".strip()
+
 
 class Jobs(NamedTuple):
     """The trials of a pool, one row each: the trial's key, its parameters and its first
@@ -233,11 +251,6 @@ class _Program:
             pool = jax.lax.cond(ended.any(),
                                 lambda p: self._finish_trials(p, jobs, n_jobs, hand_out),
                                 lambda p: p, pool)
-        if self.report:
-            jax.lax.cond(pool.clock % (REPORT_EVERY * STEPS_PER_ITERATION) == 0,
-                         lambda: jax.debug.callback(_report, self.done(pool),
-                                                    pool.useful_steps),
-                         lambda: None)
         return pool
 
     def done(self, pool: _Pool):
@@ -250,6 +263,22 @@ class _Program:
         if self.pooled:
             return pool.job >= 0
         return (pool.job >= 0) & jax.vmap(self.trial.running)(pool.lanes)
+
+    def _loop(self, going, advance, pool: _Pool) -> _Pool:
+        """``advance`` while ``going``; with ``report``, a progress report after every
+        :data:`REPORT_EVERY` iterations, from an outer loop: the inner loop then holds no
+        host callback, which would keep XLA from compiling it as one kernel (see
+        :data:`SMALL_LOOPS_FLAG`)."""
+        if not self.report:
+            return jax.lax.while_loop(going, advance, pool)
+
+        def segment(pool: _Pool) -> _Pool:
+            end = pool.clock + REPORT_EVERY * STEPS_PER_ITERATION
+            pool = jax.lax.while_loop(lambda p: going(p) & (p.clock < end), advance, pool)
+            jax.debug.callback(_report, self.done(pool), pool.useful_steps)
+            return pool
+
+        return jax.lax.while_loop(going, segment, pool)
 
     def run(self, jobs: Jobs, n_jobs, widths: tuple) -> PoolResult:
         n_rows = jobs.key.shape[0]
@@ -274,9 +303,8 @@ class _Program:
             # a narrower batch starts when no jobs are left: its loop holds no trial starts
             hand_out = width == widths[0]
             before = pool.clock
-            pool = jax.lax.while_loop(
-                going, lambda p, hand_out=hand_out: self.advance(p, jobs, n_jobs, hand_out),
-                pool)
+            pool = self._loop(going, lambda p, hand_out=hand_out: self.advance(
+                p, jobs, n_jobs, hand_out), pool)
             spans.append(pool.clock - before)
             if not narrower:
                 break
@@ -322,17 +350,23 @@ inside another function's ``jit`` (whose options it takes)."""
 
 
 NARROWING = 8
-"""How much narrower each batch width of a pool's tail is than the one before."""
+"""How much narrower each batch width of a pool's tail is than the one before, after the
+first (half the pool's lanes)."""
 
 
 def lane_widths(lanes: int, n_rows: int, narrowest: int | None = None) -> tuple:
     """The batch widths a pool runs at: ``lanes`` (at most one per job), then, if
-    ``narrowest`` is smaller, widths :data:`NARROWING` times narrower down to it for the
-    tail. Each width compiles its own loop (one without trial starts: 1.5-2 s for W1's
-    program); a trial stuck for all its episodes runs about twice as fast on 4 lanes as
-    on 16 (3.1-4.1 against 7.6-7.8 µs per step)."""
+    ``narrowest`` is smaller, half as many, and widths :data:`NARROWING` times narrower
+    down to ``narrowest`` for the tail. Each width compiles its own loop (one without trial
+    starts: 1.5-2 s for W1's program). A batch half full runs at half width: trials stuck
+    for all their episodes (1.5 M steps each) are often tens in a chunk, and each steps
+    as often as its batch does (W2's γ group, two chunks of 250 jobs on one core: 37 s
+    at widths 128, 16, 4; 22 s at 128, 64, 8). One stuck trial runs about twice as fast on
+    4 lanes as on 16."""
     widths = [max(1, min(lanes, n_rows))]
     narrowest = widths[0] if narrowest is None else max(1, min(narrowest, widths[0]))
+    if widths[-1] > narrowest:
+        widths.append(max(narrowest, widths[-1] // 2))
     while widths[-1] > narrowest:
         widths.append(max(narrowest, widths[-1] // NARROWING))
     return tuple(widths)

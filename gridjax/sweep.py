@@ -35,7 +35,7 @@ from gridjax.agents import Agent
 from gridjax.env import GridWorld
 
 DEFAULT_LANES = 128
-DEFAULT_NARROWEST = 4
+DEFAULT_NARROWEST = 8
 NARROW_FROM = 10_000
 """Trial-episodes in a chunk from which its pool narrows for the tail: a second batch width
 costs a second compiled loop, worth it only when the run is long."""
@@ -237,8 +237,10 @@ _worker: dict = {}
 def _start_worker(cpus, messages, settings: dict) -> None:
     """A worker process's start: pinned to one core before JAX starts its backend, so XLA
     splits no operation across threads (on a batch of small per-lane operations that costs
-    more than it gains: a 128-lane step ran in 36 us on one core against 68 us on two)."""
+    more than it gains: a 128-lane step ran in 36 us on one core against 68 us on two), and
+    with XLA's small loops emitted as one kernel (:data:`pool.SMALL_LOOPS_FLAG`)."""
     os.sched_setaffinity(0, {cpus.get()})
+    os.environ["XLA_FLAGS"] = pool.with_small_loops(os.environ.get("XLA_FLAGS", ""))
     for name, value in settings.items():
         jax.config.update(name, value)
     _worker.update(messages=messages, cache={})

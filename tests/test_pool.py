@@ -105,10 +105,11 @@ def test_lanes_take_the_jobs_of_highest_priority_first_and_no_result_changes():
 
 
 def test_lane_widths():
-    assert pool.lane_widths(128, 1000, 16) == (128, 16)
-    assert pool.lane_widths(128, 1000, 4) == (128, 16, 4)
-    assert pool.lane_widths(128, 1000, 1) == (128, 16, 2, 1)
-    assert pool.lane_widths(128, 40, 16) == (40, 16)
+    assert pool.lane_widths(128, 1000, 64) == (128, 64)
+    assert pool.lane_widths(128, 1000, 8) == (128, 64, 8)
+    assert pool.lane_widths(128, 1000, 4) == (128, 64, 8, 4)
+    assert pool.lane_widths(128, 1000, 1) == (128, 64, 8, 1)
+    assert pool.lane_widths(128, 40, 16) == (40, 20, 16)
     assert pool.lane_widths(128, 40) == (40,)
     assert pool.lane_widths(128, 10, 16) == (10,)
 
