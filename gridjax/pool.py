@@ -11,6 +11,7 @@ parameters), never on the lane that ran it, the lane count or the pool's size.
 
 from __future__ import annotations
 
+import functools
 import os
 import time
 from typing import Callable, NamedTuple
@@ -31,7 +32,7 @@ hand-ins that came due: they cost more than a step, and a lane whose episode end
 iteration's first steps waits out the rest (an episode lasts tens of steps). W1's pool on
 one core: 2.3 M agent-steps/s with one step, 2.8-2.9 M with four."""
 REPORT_EVERY = 1024
-"""Iterations between two progress reports from inside a compiled pool."""
+"""Iterations of a pool's widest batch between two progress reports."""
 COMPILER_OPTIONS = {"xla_cpu_use_fusion_emitters": False} | (
     {} if "xla_backend_optimization_level" in os.environ.get("XLA_FLAGS", "")
     else {"xla_backend_optimization_level": 1})
@@ -123,9 +124,8 @@ def _report(done, useful_steps):
 
 
 class reporting:
-    """``with pool.reporting(fn):`` calls ``fn(trials_done, agent_steps)`` from inside the
-    compiled pools run meanwhile with ``report=True``, every :data:`REPORT_EVERY`
-    iterations."""
+    """``with pool.reporting(fn):`` calls ``fn(trials_done, agent_steps)`` during the pools
+    run meanwhile with ``report=True``, every :data:`REPORT_EVERY` iterations."""
 
     def __init__(self, sink: Callable):
         self.sink = sink
@@ -156,10 +156,9 @@ def _put(tree, index, values, taken=None):
 
 class _Program:
     def __init__(self, agent: Agent, n_episodes: int, height: int, width: int, dynamic: bool,
-                 generator: str, max_attempts: int, keep_final: bool, report: bool,
-                 pooled: bool):
+                 generator: str, max_attempts: int, keep_final: bool, pooled: bool):
         self.trial = Trial(agent, n_episodes, height, width, dynamic, generator, max_attempts)
-        self.keep_final, self.report, self.pooled = keep_final, report, pooled
+        self.keep_final, self.pooled = keep_final, pooled
 
     def start(self, jobs: Jobs, job, active) -> Lane:
         """Lanes begun for ``job`` (int32[k]); those not ``active`` idle."""
@@ -264,25 +263,9 @@ class _Program:
             return pool.job >= 0
         return (pool.job >= 0) & jax.vmap(self.trial.running)(pool.lanes)
 
-    def _loop(self, going, advance, pool: _Pool) -> _Pool:
-        """``advance`` while ``going``; with ``report``, a progress report after every
-        :data:`REPORT_EVERY` iterations, from an outer loop: the inner loop then holds no
-        host callback, which would keep XLA from compiling it as one kernel (see
-        :data:`SMALL_LOOPS_FLAG`)."""
-        if not self.report:
-            return jax.lax.while_loop(going, advance, pool)
-
-        def segment(pool: _Pool) -> _Pool:
-            end = pool.clock + REPORT_EVERY * STEPS_PER_ITERATION
-            pool = jax.lax.while_loop(lambda p: going(p) & (p.clock < end), advance, pool)
-            jax.debug.callback(_report, self.done(pool), pool.useful_steps)
-            return pool
-
-        return jax.lax.while_loop(going, segment, pool)
-
-    def run(self, jobs: Jobs, n_jobs, widths: tuple) -> PoolResult:
+    def begin(self, jobs: Jobs, n_jobs, lanes: int) -> _Pool:
+        """A pool of ``lanes`` lanes, each begun on one of the first jobs in ``order``."""
         n_rows = jobs.key.shape[0]
-        lanes = widths[0]
         order = _order(jobs.priority, n_jobs, n_rows)
         job = jnp.where(jnp.arange(lanes) < n_jobs, order[:lanes], -1)
         first = self.start(jobs, job, job >= 0)
@@ -290,34 +273,53 @@ class _Program:
         if self.keep_final:
             final = jax.tree_util.tree_map(
                 lambda x: jnp.zeros((n_rows,) + x.shape[1:], x.dtype), (first.agent, first.env))
-        pool = _Pool(first, job, jnp.minimum(n_jobs, lanes), order,
-                     jnp.zeros((n_rows, self.trial.n_episodes), jnp.int32),
-                     final,
+        return _Pool(first, job, jnp.minimum(n_jobs, lanes), order,
+                     jnp.zeros((n_rows, self.trial.n_episodes), jnp.int32), final,
                      jnp.uint32(0), jnp.int32(0))
-        spans = []
-        for width, narrower in zip(widths, widths[1:] + (0,)):
-            def going(pool, narrower=narrower):
-                busy = self.busy(pool).sum()
-                return (busy > 0) & ~((pool.next_job >= n_jobs) & (busy <= narrower))
 
-            # a narrower batch starts when no jobs are left: its loop holds no trial starts
-            hand_out = width == widths[0]
-            before = pool.clock
-            pool = self._loop(going, lambda p, hand_out=hand_out: self.advance(
-                p, jobs, n_jobs, hand_out), pool)
-            spans.append(pool.clock - before)
-            if not narrower:
-                break
-            (keep,) = jnp.nonzero(pool.job >= 0, size=narrower, fill_value=0)
-            job = jnp.where(jnp.arange(narrower) < (pool.job >= 0).sum(), pool.job[keep], -1)
-            pool = pool._replace(lanes=self._idle_unless(_take(pool.lanes, keep), job >= 0),
-                                 job=job)
+    def going(self, pool: _Pool, n_jobs, narrower: int):
+        """Whether a batch goes on: some lane is busy, and jobs are left or more lanes are
+        busy than ``narrower`` (the next width; 0: none)."""
+        busy = self.busy(pool).sum()
+        return (busy > 0) & ~((pool.next_job >= n_jobs) & (busy <= narrower))
+
+    def run_width(self, pool: _Pool, jobs: Jobs, n_jobs, widths: tuple, index: int,
+                  iterations=None) -> _Pool:
+        """Iterations at ``widths[index]`` while :meth:`going`, at most ``iterations``. A
+        narrower batch starts when no jobs are left: its loop holds no trial starts."""
+        narrower = (widths + (0,))[index + 1]
+        going = lambda p: self.going(p, n_jobs, narrower)
+        if iterations is not None:
+            end = pool.clock + iterations * STEPS_PER_ITERATION
+            going = lambda p, go=going: go(p) & (p.clock < end)
+        return jax.lax.while_loop(
+            going, lambda p: self.advance(p, jobs, n_jobs, hand_out=index == 0), pool)
+
+    def narrow(self, pool: _Pool, narrower: int) -> _Pool:
+        """The busy lanes gathered into a batch of ``narrower`` lanes."""
+        (keep,) = jnp.nonzero(pool.job >= 0, size=narrower, fill_value=0)
+        job = jnp.where(jnp.arange(narrower) < (pool.job >= 0).sum(), pool.job[keep], -1)
+        return pool._replace(lanes=self._idle_unless(_take(pool.lanes, keep), job >= 0),
+                             job=job)
+
+    def result(self, pool: _Pool, lane_steps) -> PoolResult:
         if not self.pooled:
-            pool = self._hand_in(pool, jnp.arange(lanes))
+            pool = self._hand_in(pool, jnp.arange(pool.job.shape[0]))
         agent, env = pool.final if self.keep_final else (None, None)
-        lane_steps = sum(n.astype(jnp.float32) * w for n, w in zip(spans, widths))
-        return PoolResult(pool.steps, agent, env,
-                          pool.useful_steps, lane_steps)
+        return PoolResult(pool.steps, agent, env, pool.useful_steps,
+                          jnp.asarray(lane_steps, jnp.float32))
+
+    def run(self, jobs: Jobs, n_jobs, widths: tuple) -> PoolResult:
+        """The whole pool, as one program."""
+        pool = self.begin(jobs, n_jobs, widths[0])
+        lane_steps = jnp.float32(0)
+        for index, width in enumerate(widths):
+            before = pool.clock
+            pool = self.run_width(pool, jobs, n_jobs, widths, index)
+            lane_steps += (pool.clock - before).astype(jnp.float32) * width
+            if index + 1 < len(widths):
+                pool = self.narrow(pool, widths[index + 1])
+        return self.result(pool, lane_steps)
 
 
 def _order(priority, n_jobs, n_rows: int) -> jax.Array:
@@ -330,23 +332,100 @@ def _order(priority, n_jobs, n_rows: int) -> jax.Array:
     return jnp.argsort(rank, stable=True).astype(jnp.int32)
 
 
-def _run(jobs: Jobs, n_jobs, agent_kind: Agent, n_episodes: int, height: int, width: int,
-         dynamic: bool, generator: str, max_attempts: int, widths: tuple, keep_final: bool,
-         report: bool) -> PoolResult:
+def _program(n_rows: int, agent_kind: Agent, n_episodes: int, height: int, width: int,
+             dynamic: bool, generator: str, max_attempts: int, widths: tuple,
+             keep_final: bool) -> _Program:
     # With one lane per row and one width no lane takes a second job: the loop then holds
     # no trial starts, and compiles faster.
-    program = _Program(agent_kind, n_episodes, height, width, dynamic, generator,
-                       max_attempts, keep_final, report,
-                       pooled=widths != (jobs.key.shape[0],))
-    return program.run(jobs, n_jobs, widths)
+    return _Program(agent_kind, n_episodes, height, width, dynamic, generator, max_attempts,
+                    keep_final, pooled=widths != (n_rows,))
+
+
+def _run(jobs: Jobs, n_jobs, **static) -> PoolResult:
+    return _program(jobs.key.shape[0], **static).run(jobs, n_jobs, static["widths"])
+
+
+def _begin(jobs: Jobs, n_jobs, **static) -> _Pool:
+    return _program(jobs.key.shape[0], **static).begin(jobs, n_jobs, static["widths"][0])
+
+
+def _segment(pool: _Pool, jobs: Jobs, n_jobs, index: int, **static):
+    """At most :data:`REPORT_EVERY` iterations at ``widths[index]`` (more for a narrower
+    batch, whose iterations are quicker): the pool, whether the batch goes on, and the
+    jobs done."""
+    program = _program(jobs.key.shape[0], **static)
+    widths = static["widths"]
+    iterations = REPORT_EVERY * max(1, widths[0] // widths[index])
+    pool = program.run_width(pool, jobs, n_jobs, widths, index, iterations)
+    return pool, program.going(pool, n_jobs, (widths + (0,))[index + 1]), program.done(pool)
+
+
+def _narrow(pool: _Pool, index: int, **static) -> _Pool:
+    return _program(pool.steps.shape[0], **static).narrow(pool, static["widths"][index + 1])
+
+
+def _result(pool: _Pool, lane_steps, **static) -> PoolResult:
+    return _program(pool.steps.shape[0], **static).result(pool, lane_steps)
 
 
 _STATIC = ("agent_kind", "n_episodes", "height", "width", "dynamic", "generator",
-           "max_attempts", "widths", "keep_final", "report")
-_run_jit = jax.jit(_run, static_argnames=_STATIC, compiler_options=COMPILER_OPTIONS)
+           "max_attempts", "widths", "keep_final")
+_jit = lambda f, *static, donate=(): jax.jit(
+    f, static_argnames=_STATIC + static, donate_argnames=donate,
+    compiler_options=COMPILER_OPTIONS)
+_run_jit = _jit(_run)
 _run_nested = jax.jit(_run, static_argnames=_STATIC)
 """The pool as called at the top level (compiled with :data:`COMPILER_OPTIONS`), and
 inside another function's ``jit`` (whose options it takes)."""
+_PIECES = (_jit(_begin), _jit(_segment, "index", donate="pool"), _jit(_narrow, "index"),
+           _jit(_result))
+"""A pool run from the host in pieces (:class:`_Reported`)."""
+
+
+class _Reported:
+    """A pool run from the host in segments, reporting progress after each to the
+    :class:`reporting` sinks: the compiled loops hold no host callback, so XLA may emit
+    them as one kernel (:data:`SMALL_LOOPS_FLAG`) and JAX may keep them in its persistent
+    compilation cache (sweep workers share what each compiled). ``compiled``: the pieces
+    compiled ahead of time for jobs shaped like ``jobs``, else each compiles when first
+    called."""
+
+    def __init__(self, static: dict, jobs: Jobs = None):
+        self.widths = static["widths"]
+        begin, segment, narrow, result = (functools.partial(f, **static) for f in _PIECES)
+        self.segment = [functools.partial(segment, index=i) for i in range(len(self.widths))]
+        self.narrow = [functools.partial(narrow, index=i) for i in range(len(self.widths) - 1)]
+        self.begin, self.result = begin, result
+        if jobs is not None:
+            self._compile(jobs)
+
+    def _compile(self, jobs: Jobs) -> None:
+        n_jobs = jnp.int32(0)
+
+        def aot(f, *args):
+            lowered = f.func.lower(*args, **f.keywords)
+            return lowered.compile(), lowered.out_info
+
+        self.begin, pool = aot(self.begin, jobs, n_jobs)
+        for i in range(len(self.widths)):
+            self.segment[i], _ = aot(self.segment[i], pool, jobs, n_jobs)
+            if i < len(self.narrow):
+                self.narrow[i], pool = aot(self.narrow[i], pool)
+        self.result, _ = aot(self.result, pool, jnp.float32(0))
+
+    def __call__(self, jobs: Jobs, n_jobs) -> PoolResult:
+        n_jobs = jnp.asarray(n_jobs, jnp.int32)
+        pool = self.begin(jobs, n_jobs)
+        lane_steps = 0.0
+        for index, width in enumerate(self.widths):
+            before, going = int(pool.clock), True
+            while going:
+                pool, going, done = self.segment[index](pool, jobs, n_jobs)
+                _report(done, pool.useful_steps)
+            lane_steps += (int(pool.clock) - before) * width
+            if index < len(self.narrow):
+                pool = self.narrow[index](pool)
+        return self.result(pool, jnp.float32(lane_steps))
 
 
 NARROWING = 8
@@ -375,40 +454,46 @@ def lane_widths(lanes: int, n_rows: int, narrowest: int | None = None) -> tuple:
 def _static(agent: Agent, n_episodes: int, height: int, width: int, n_rows: int, *,
             dynamic: bool = True, generator: str = "blob",
             max_attempts: int = maps.DEFAULT_MAX_ATTEMPTS, lanes: int = DEFAULT_LANES,
-            narrowest: int | None = None, keep_final: bool = False,
-            report: bool = False) -> dict:
+            narrowest: int | None = None, keep_final: bool = False) -> dict:
     kind = Agent(agent.name, agent.variant, None, agent.options, agent.capacities)
     return dict(agent_kind=kind, n_episodes=n_episodes, height=height, width=width,
                 dynamic=dynamic, generator=generator, max_attempts=max_attempts,
-                widths=lane_widths(lanes, n_rows, narrowest), keep_final=keep_final,
-                report=report)
+                widths=lane_widths(lanes, n_rows, narrowest), keep_final=keep_final)
 
 
 def run_pool(jobs: Jobs, agent: Agent, n_episodes: int, height: int, width: int, *,
-             n_jobs=None, **options) -> PoolResult:
+             n_jobs=None, report: bool = False, **options) -> PoolResult:
     """Run the first ``n_jobs`` (traced; all by default) of ``jobs`` for ``n_episodes``
     each, on ``lanes`` lanes, narrowing to ``narrowest`` lanes for the tail (see
     :func:`lane_widths`). ``agent`` gives the kind, options and trace sizes; each job
     carries its own parameters. Compiled once per agent kind, shapes and ``options``
     (``dynamic``, ``generator``, ``max_attempts``, ``lanes``, ``narrowest``,
-    ``keep_final``, ``report``); rows of ``jobs`` beyond ``n_jobs`` are padding."""
+    ``keep_final``); rows of ``jobs`` beyond ``n_jobs`` are padding. ``report``: progress
+    goes to the :class:`reporting` sinks (the pool then runs from the host in segments, so
+    not inside another function's ``jit``)."""
     n_rows = jobs.key.shape[0]
-    n_jobs = n_rows if n_jobs is None else n_jobs
-    nested = isinstance(jobs.key, jax.core.Tracer)
-    return (_run_nested if nested else _run_jit)(
-        jobs, jnp.asarray(n_jobs, jnp.int32),
-        **_static(agent, n_episodes, height, width, n_rows, **options))
+    n_jobs = jnp.asarray(n_rows if n_jobs is None else n_jobs, jnp.int32)
+    static = _static(agent, n_episodes, height, width, n_rows, **options)
+    if isinstance(jobs.key, jax.core.Tracer):
+        if report:
+            raise ValueError("report: a pool inside a jit cannot report progress; "
+                             "use report=False")
+        return _run_nested(jobs, n_jobs, **static)
+    return _Reported(static)(jobs, n_jobs) if report else _run_jit(jobs, n_jobs, **static)
 
 
-def compile_pool(jobs: Jobs, agent: Agent, n_episodes: int, height: int, width: int,
-                 **options):
+def compile_pool(jobs: Jobs, agent: Agent, n_episodes: int, height: int, width: int, *,
+                 report: bool = False, **options):
     """:func:`run_pool` compiled ahead of time for jobs shaped like ``jobs``: returns
     ``(run, seconds)``, ``run(jobs, n_jobs)`` giving a :class:`PoolResult`."""
     start = time.perf_counter()
     static = _static(agent, n_episodes, height, width, jobs.key.shape[0], **options)
-    compiled = _run_jit.lower(jobs, jnp.int32(0), **static).compile()
-    return (lambda jobs, n_jobs: compiled(jobs, jnp.asarray(n_jobs, jnp.int32)),
-            time.perf_counter() - start)
+    if report:
+        run = _Reported(static, jobs)
+    else:
+        compiled = _run_jit.lower(jobs, jnp.int32(0), **static).compile()
+        run = lambda jobs, n_jobs: compiled(jobs, jnp.asarray(n_jobs, jnp.int32))
+    return run, time.perf_counter() - start
 
 
 def _as_grid(grid):

@@ -21,6 +21,8 @@ import json
 import multiprocessing
 import os
 import queue
+import shutil
+import tempfile
 import time
 from pathlib import Path
 from typing import Callable
@@ -132,15 +134,20 @@ class _Program:
                          env_params, sample.grid, priority=optimal)
         return jobs, np.asarray(optimal), seconds
 
+    def key(self, rows: int) -> tuple:
+        """What the compiled pool for chunks of ``rows`` jobs depends on."""
+        narrowest = (self.options["narrowest"] if rows * self.cfg.episodes >= NARROW_FROM
+                     else None)
+        return (self.points[0].signature, self.agent.capacities, self.cfg.episodes, rows,
+                self.options["lanes"], narrowest)
+
     def compiled(self, rows: int, cache: dict):
         """The compiled pool for chunks of ``rows`` jobs, and the seconds spent compiling
         it and the map generator (0 when already compiled)."""
         height, width = self.points[0].size
         env = self.points[0].env
-        narrowest = (self.options["narrowest"] if rows * self.cfg.episodes >= NARROW_FROM
-                     else None)
-        key = (self.points[0].signature, self.agent.capacities, self.cfg.episodes, rows,
-               self.options["lanes"], narrowest)
+        key = self.key(rows)
+        narrowest = key[-1]
         if key in cache:
             return cache[key], 0.0
         jobs, _, map_seconds = self.job_arrays(self.jobs[:1], rows, cache)
@@ -234,6 +241,11 @@ _JAX_SETTINGS = ("jax_enable_x64", "jax_compilation_cache_dir",
 _worker: dict = {}
 
 
+def _jax_settings() -> dict:
+    """This process's JAX settings that workers take."""
+    return {name: getattr(jax.config, name) for name in _JAX_SETTINGS}
+
+
 def _start_worker(cpus, messages, settings: dict) -> None:
     """A worker process's start: pinned to one core before JAX starts its backend, so XLA
     splits no operation across threads (on a batch of small per-lane operations that costs
@@ -260,20 +272,27 @@ def default_workers() -> int:
 class Workers:
     """Where chunks run: in this process (``count=0``) or in ``count`` worker processes,
     one core each. Each keeps the programs it compiled, so sweeps run one after another
-    with ``with Workers(n) as workers: run(cfg, workers=workers)`` compile each once."""
+    with ``with Workers(n) as workers: run(cfg, workers=workers)`` compile each once.
+    Workers share what they compile through JAX's persistent compilation cache: the one
+    configured (``jax_compilation_cache_dir``; the CLI's keeps programs between runs), or
+    else a temporary one, removed at :meth:`close`."""
 
     def __init__(self, count: int | None = None):
         count = default_workers() if count is None else count
         if isinstance(count, bool) or not isinstance(count, int) or count < 0:
             raise ValueError(f"workers: {count!r} is not 0 (this process) or a count >= 1")
-        self.workers, self.executor, self.cache = count, None, {}
+        self.workers, self.executor, self.cache, self.shared = count, None, {}, None
         if count:
             context = multiprocessing.get_context("spawn")
             cpus = sorted(os.sched_getaffinity(0))
             self.cpus, self.messages = context.Queue(), context.Queue()
             for i in range(count):
                 self.cpus.put(cpus[i % len(cpus)])
-            settings = {name: getattr(jax.config, name) for name in _JAX_SETTINGS}
+            self.settings = settings = _jax_settings()
+            if not settings["jax_compilation_cache_dir"]:
+                self.shared = tempfile.mkdtemp(prefix="gridjax-xla-")
+                settings.update(jax_compilation_cache_dir=self.shared,
+                                jax_persistent_cache_min_compile_time_secs=0.0)
             self.executor = concurrent.futures.ProcessPoolExecutor(
                 count, mp_context=context, initializer=_start_worker,
                 initargs=(self.cpus, self.messages, settings))
@@ -288,6 +307,9 @@ class Workers:
         if self.executor is not None:
             self.executor.shutdown(wait=not failed, cancel_futures=True)
             self.executor = None
+        if self.shared is not None:
+            shutil.rmtree(self.shared, ignore_errors=True)
+            self.shared = None
 
     def run(self, tasks: list[_Task], report: Callable):
         """Yield ``(task, saved, compile seconds, worker)`` as each task ends."""
@@ -349,14 +371,16 @@ def run(cfg: configs.Config, out=None, *, on_progress: Callable | None = None,
             programs = [(group, p_index, program) for group in batch
                         for p_index, program in enumerate(_programs(
                             [p for p in cfg.points(kept) if p.group == group], cfg, options))]
-            tasks = []
+            tasks, keys = [], []
             alone = len(programs) == 1
             for group, p_index, program in programs:
-                for c_index, chunk in enumerate(program.chunks(alone)):
+                chunks = program.chunks(alone)
+                for c_index, chunk in enumerate(chunks):
                     path = out / "chunks" / f"g{group:02d}-p{p_index:02d}-c{c_index:04d}.npz"
                     if not path.exists():
                         tasks.append(_Task(cfg.raw, kept, group, p_index, c_index, alone,
                                            options, str(path)))
+                        keys.append(program.key(len(chunks[0])))
                         continue
                     saved = results.load_arrays(path)
                     jobs = [(program.points[i].index, trial) for i, trial in chunk]
@@ -364,7 +388,7 @@ def run(cfg: configs.Config, out=None, *, on_progress: Callable | None = None,
                         raise ValueError(f"results: {path} belongs to another sweep; "
                                          f"remove {out} or choose another --out")
                     chunk_results.append(saved)
-            for task, saved, seconds, worker in runner.run(tasks, report):
+            for task, saved, seconds, worker in runner.run(_dealt(tasks, keys), report):
                 running.pop(task.path, None)
                 chunk_results.append(saved)
                 compile_by_worker[worker] = compile_by_worker.get(worker, 0.0) + seconds
@@ -396,6 +420,18 @@ def run(cfg: configs.Config, out=None, *, on_progress: Callable | None = None,
         agent_steps=sum(int(s["useful_steps"]) for s in chunk_results),
         lane_steps=sum(float(s["lane_steps"]) for s in chunk_results)))
     return out
+
+
+def _dealt(tasks: list, keys: list) -> list:
+    """``tasks`` with the first chunk of each compiled program (``keys``) first, then the
+    second of each, and so on: workers starting side by side then compile different
+    programs, and take the others' from the shared cache (see :class:`Workers`)."""
+    count: dict = {}
+    rank = []
+    for key in keys:
+        rank.append(count.get(key, 0))
+        count[key] = rank[-1] + 1
+    return [tasks[i] for i in sorted(range(len(tasks)), key=lambda i: (rank[i], i))]
 
 
 def _batches(groups: list[dict]) -> list[list[int]]:

@@ -5,6 +5,7 @@ from inside the compiled program."""
 import jax
 import jax.numpy as jnp
 import numpy as np
+import pytest
 
 from gridjax import agents, maps, pool
 from gridjax.env import EnvParams
@@ -102,6 +103,14 @@ def test_lanes_take_the_jobs_of_highest_priority_first_and_no_result_changes():
                                 dynamic=False, lanes=2, narrowest=1)
         np.testing.assert_array_equal(np.asarray(ordered.steps), np.asarray(plain.steps))
         assert int(ordered.useful_steps) == int(plain.useful_steps)
+
+
+def test_a_pool_inside_a_jit_cannot_report_progress():
+    some = jobs(2)
+    inside = jax.jit(lambda key: pool.run_pool(some._replace(key=key), AGENT, EPISODES, 8, 8,
+                                               dynamic=False, report=True).steps)
+    with pytest.raises(ValueError, match="report"):
+        inside(some.key)
 
 
 def test_lane_widths():

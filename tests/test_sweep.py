@@ -11,6 +11,7 @@ import sys
 import time
 from pathlib import Path
 
+import jax
 import numpy as np
 import pytest
 
@@ -235,6 +236,23 @@ def test_summary_rows_of_hand_made_steps(tmp_path):
     assert read[0]["episodes_to_best"] == "4" and read[1]["capped_share"] == "0.125"
     assert read[1]["agent.alpha"] == "0.9" and read[1]["trials"] == "2"
     assert json.loads(json.dumps(rows))  # plain values
+
+
+def test_workers_starting_together_take_chunks_of_different_programs():
+    assert sweep._dealt(list("abcdef"), ["x", "x", "x", "y", "y", "z"]) == list("adfbec")
+
+
+def test_workers_share_a_temporary_cache_unless_one_is_configured(monkeypatch):
+    """Workers start no process before their first chunk."""
+    with sweep.Workers(1) as workers:  # the tests' session cache
+        assert workers.settings["jax_compilation_cache_dir"] == jax.config.jax_compilation_cache_dir
+        assert workers.shared is None
+    settings = sweep._jax_settings() | {"jax_compilation_cache_dir": None}
+    monkeypatch.setattr(sweep, "_jax_settings", lambda: dict(settings))
+    with sweep.Workers(1) as workers:
+        shared = Path(workers.shared)
+        assert workers.settings["jax_compilation_cache_dir"] == str(shared) and shared.is_dir()
+    assert not shared.exists()
 
 
 def test_groups_run_together_until_one_keeps_its_best_value():
