@@ -55,7 +55,7 @@ def test_a_trial_gives_the_same_steps_alone_in_a_pool_of_ten_thousand_and_on_oth
     assert int(alone.useful_steps) == steps[4321].sum()
     # Lane-steps computed: at least the useful ones, at most 3 per step of the longest job.
     assert steps[chosen].sum() <= float(four.lane_steps) <= 3 * steps[chosen].sum()
-    # Progress came from inside the loop, in order, and counts finished trials.
+    # Progress came during the run, in order, and counts finished trials.
     assert len(reports) >= 2
     done = [d for d, _ in reports]
     assert done == sorted(done) and 0 < done[-1] <= 10_000
@@ -111,6 +111,13 @@ def test_a_pool_inside_a_jit_cannot_report_progress():
                                                dynamic=False, report=True).steps)
     with pytest.raises(ValueError, match="report"):
         inside(some.key)
+
+
+def test_small_loops_are_added_to_the_xla_flags_unless_backend_options_are_set():
+    assert pool.with_small_loops("") == pool.SMALL_LOOPS_FLAG
+    assert pool.with_small_loops("--xla_dump_to=x") == "--xla_dump_to=x " + pool.SMALL_LOOPS_FLAG
+    mine = "--xla_backend_extra_options=xla_cpu_small_while_loop_byte_threshold=0"
+    assert pool.with_small_loops(mine) == mine
 
 
 def test_lane_widths():
