@@ -391,28 +391,37 @@ class _Reported:
     first called. Run in pieces, a pool compiles about 10 % slower (W1's: 6.6 against
     6.0 s on one core)."""
 
-    def __init__(self, static: dict, jobs: Jobs = None):
+    def __init__(self, static: dict, jobs: Jobs = None, from_end: bool = False):
         self.widths = static["widths"]
         begin, segment, narrow, result = (functools.partial(f, **static) for f in _PIECES)
         self.segment = [functools.partial(segment, index=i) for i in range(len(self.widths))]
         self.narrow = [functools.partial(narrow, index=i) for i in range(len(self.widths) - 1)]
         self.begin, self.result = begin, result
         if jobs is not None:
-            self._compile(jobs)
+            self._compile(jobs, from_end)
 
-    def _compile(self, jobs: Jobs) -> None:
+    def _compile(self, jobs: Jobs, from_end: bool) -> None:
+        """Each piece lowered in order (each takes the one before's output), then
+        compiled, the last first when ``from_end``: two processes compiling one pool from
+        both ends meet halfway, and take the rest from the persistent cache."""
         n_jobs = jnp.int32(0)
+        lowered = {}
 
-        def aot(f, *args):
-            lowered = f.func.lower(*args, **f.keywords)
-            return lowered.compile(), lowered.out_info
+        def lower(name, f, *args):
+            lowered[name] = f.func.lower(*args, **f.keywords)
+            return lowered[name].out_info
 
-        self.begin, pool = aot(self.begin, jobs, n_jobs)
+        pool = lower(("begin",), self.begin, jobs, n_jobs)
         for i in range(len(self.widths)):
-            self.segment[i], _ = aot(self.segment[i], pool, jobs, n_jobs)
+            lower(("segment", i), self.segment[i], pool, jobs, n_jobs)
             if i < len(self.narrow):
-                self.narrow[i], pool = aot(self.narrow[i], pool)
-        self.result, _ = aot(self.result, pool, jnp.float32(0))
+                pool = lower(("narrow", i), self.narrow[i], pool)
+        lower(("result",), self.result, pool, jnp.float32(0))
+        compiled = {name: lowered[name].compile()
+                    for name in (reversed(lowered) if from_end else lowered)}
+        self.begin, self.result = compiled["begin",], compiled["result",]
+        self.segment = [compiled["segment", i] for i in range(len(self.segment))]
+        self.narrow = [compiled["narrow", i] for i in range(len(self.narrow))]
 
     def __call__(self, jobs: Jobs, n_jobs) -> PoolResult:
         n_jobs = jnp.asarray(n_jobs, jnp.int32)
@@ -484,13 +493,15 @@ def run_pool(jobs: Jobs, agent: Agent, n_episodes: int, height: int, width: int,
 
 
 def compile_pool(jobs: Jobs, agent: Agent, n_episodes: int, height: int, width: int, *,
-                 report: bool = False, **options):
+                 report: bool = False, from_end: bool = False, **options):
     """:func:`run_pool` compiled ahead of time for jobs shaped like ``jobs``: returns
-    ``(run, seconds)``, ``run(jobs, n_jobs)`` giving a :class:`PoolResult`."""
+    ``(run, seconds)``, ``run(jobs, n_jobs)`` giving a :class:`PoolResult`. A reported
+    pool is compiled in pieces, the last first when ``from_end`` (see
+    :meth:`_Reported._compile`)."""
     start = time.perf_counter()
     static = _static(agent, n_episodes, height, width, jobs.key.shape[0], **options)
     if report:
-        run = _Reported(static, jobs)
+        run = _Reported(static, jobs, from_end)
     else:
         compiled = _run_jit.lower(jobs, jnp.int32(0), **static).compile()
         run = lambda jobs, n_jobs: compiled(jobs, jnp.asarray(n_jobs, jnp.int32))

@@ -141,9 +141,11 @@ class _Program:
         return (self.points[0].signature, self.agent.capacities, self.cfg.episodes, rows,
                 self.options["lanes"], narrowest)
 
-    def compiled(self, rows: int, cache: dict):
+    def compiled(self, rows: int, cache: dict, from_end: bool = False):
         """The compiled pool for chunks of ``rows`` jobs, and the seconds spent compiling
-        it and the map generator (0 when already compiled)."""
+        it and the map generator (0 when already compiled); its pieces compiled the last
+        first when ``from_end`` (every second worker: two that start on one program
+        share its compiling)."""
         height, width = self.points[0].size
         env = self.points[0].env
         key = self.key(rows)
@@ -155,7 +157,7 @@ class _Program:
             jobs, self.agent, self.cfg.episodes, height, width,
             dynamic=self.points[0].signature[-1], generator=env["generator"],
             max_attempts=env["max_attempts"], report=True, lanes=self.options["lanes"],
-            narrowest=narrowest)
+            narrowest=narrowest, from_end=from_end)
         return cache[key], seconds + map_seconds
 
 
@@ -213,14 +215,15 @@ class _Task:
     path: str
 
 
-def _run_task(task: _Task, sink: Callable, cache: dict) -> tuple[dict, float]:
+def _run_task(task: _Task, sink: Callable, cache: dict,
+              from_end: bool = False) -> tuple[dict, float]:
     """Run one chunk and save it: returns what was saved and the seconds spent compiling."""
     cfg = configs.from_dict(task.raw)
     points = [p for p in cfg.points(task.kept) if p.group == task.group]
     program = _programs(points, cfg, task.options)[task.program]
     chunks = program.chunks(task.alone)
     chunk = chunks[task.chunk]
-    run_chunk, seconds = program.compiled(len(chunks[0]), cache)
+    run_chunk, seconds = program.compiled(len(chunks[0]), cache, from_end)
     jobs, optimal, map_seconds = program.job_arrays(chunk, len(chunks[0]), cache)
     began = time.perf_counter()
     with pool.reporting(sink):
@@ -250,17 +253,19 @@ def _start_worker(cpus, messages, settings: dict) -> None:
     """A worker process's start: pinned to one core before JAX starts its backend, so XLA
     splits no operation across threads (on a batch of small per-lane operations that costs
     more than it gains: a 128-lane step ran in 36 us on one core against 68 us on two), and
-    with XLA's small loops emitted as one kernel (:data:`pool.SMALL_LOOPS_FLAG`)."""
-    os.sched_setaffinity(0, {cpus.get()})
+    with XLA's small loops emitted as one kernel (:data:`pool.SMALL_LOOPS_FLAG`). Every
+    second worker compiles a pool's pieces the last first."""
+    position, cpu = cpus.get()
+    os.sched_setaffinity(0, {cpu})
     os.environ["XLA_FLAGS"] = pool.with_small_loops(os.environ.get("XLA_FLAGS", ""))
     for name, value in settings.items():
         jax.config.update(name, value)
-    _worker.update(messages=messages, cache={})
+    _worker.update(messages=messages, cache={}, from_end=position % 2 == 1)
 
 
 def _work(task: _Task) -> tuple[dict, float, int]:
     sink = lambda finished, steps: _worker["messages"].put((task.path, finished, steps))
-    saved, seconds = _run_task(task, sink, _worker["cache"])
+    saved, seconds = _run_task(task, sink, _worker["cache"], _worker["from_end"])
     return saved, seconds, os.getpid()
 
 
@@ -287,7 +292,7 @@ class Workers:
             cpus = sorted(os.sched_getaffinity(0))
             self.cpus, self.messages = context.Queue(), context.Queue()
             for i in range(count):
-                self.cpus.put(cpus[i % len(cpus)])
+                self.cpus.put((i, cpus[i % len(cpus)]))
             self.settings = settings = _jax_settings()
             if not settings["jax_compilation_cache_dir"]:
                 self.shared = tempfile.mkdtemp(prefix="gridjax-xla-")
