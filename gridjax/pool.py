@@ -18,6 +18,7 @@ from typing import Callable, NamedTuple
 
 import jax
 import jax.numpy as jnp
+import numpy as np
 
 from gridjax import maps
 from gridjax.agents import Agent
@@ -360,10 +361,6 @@ def _segment(pool: _Pool, jobs: Jobs, n_jobs, index: int, **static):
     return pool, program.going(pool, n_jobs, (widths + (0,))[index + 1]), program.done(pool)
 
 
-def _narrow(pool: _Pool, index: int, **static) -> _Pool:
-    return _program(pool.steps.shape[0], **static).narrow(pool, static["widths"][index + 1])
-
-
 def _result(pool: _Pool, lane_steps, **static) -> PoolResult:
     return _program(pool.steps.shape[0], **static).result(pool, lane_steps)
 
@@ -377,87 +374,127 @@ _run_jit = _jit(_run)
 _run_nested = jax.jit(_run, static_argnames=_STATIC)
 """The pool as called at the top level (compiled with :data:`COMPILER_OPTIONS`), and
 inside another function's ``jit`` (whose options it takes)."""
-_PIECES = (_jit(_begin), _jit(_segment, "index", donate="pool"), _jit(_narrow, "index"),
-           _jit(_result))
+_PIECES = (_jit(_begin), _jit(_segment, "index", donate="pool"), _jit(_result))
 """A pool run from the host in pieces (:class:`_Reported`)."""
+
+
+def _rows_on_host(x, rows):
+    """``x[rows]`` computed in NumPy (a key array through its data)."""
+    if jax.dtypes.issubdtype(x.dtype, jax.dtypes.prng_key):
+        data = np.asarray(jax.random.key_data(x))[rows]
+        return jax.random.wrap_key_data(data, impl=jax.random.key_impl(x))
+    return np.asarray(x)[rows]
+
+
+def _narrow_on_host(pool: _Pool, narrower: int, n_episodes: int) -> _Pool:
+    """:meth:`_Program.narrow` in NumPy, between two pieces of a :class:`_Reported` pool:
+    nothing to compile (as a piece, 0.4-0.5 s each)."""
+    job = np.asarray(pool.job)
+    busy = np.flatnonzero(job >= 0)
+    keep = np.pad(busy, (0, narrower - busy.size))
+    live = np.arange(narrower) < busy.size
+    lanes = jax.tree_util.tree_map(lambda x: _rows_on_host(x, keep), pool.lanes)
+    lanes = lanes._replace(episode=np.where(live, lanes.episode, n_episodes),
+                           waiting=lanes.waiting & live)
+    return pool._replace(lanes=lanes, job=np.where(live, job[keep], -1).astype(job.dtype))
 
 
 class _Reported:
     """A pool run from the host in segments, reporting progress after each to the
     :class:`reporting` sinks: the compiled loops hold no host callback, so XLA may emit
     them as one kernel (:data:`SMALL_LOOPS_FLAG`) and JAX may keep them in its persistent
-    compilation cache (sweep workers share what each compiled). Given ``jobs``, the pieces
-    are compiled ahead of time for jobs shaped like them; otherwise each compiles when
-    first called. Run in pieces, a pool compiles about 10 % slower (W1's: 6.6 against
-    6.0 s on one core)."""
+    compilation cache (sweep workers share what each compiled). When no jobs are left and
+    few lanes are busy, the busy lanes go on, gathered on the host, at the narrowest of
+    the pool's widths that holds them all; a width no run reaches is never compiled.
+    Given ``jobs``, the pool's start, widest batch and result are compiled ahead of time
+    for jobs shaped like them, and a narrower batch when first reached (``compile_s``
+    counts the seconds); otherwise each piece compiles when first called."""
 
     def __init__(self, static: dict, jobs: Jobs = None, from_end: bool = False):
-        self.widths = static["widths"]
-        begin, segment, narrow, result = (functools.partial(f, **static) for f in _PIECES)
-        self.segment = [functools.partial(segment, index=i) for i in range(len(self.widths))]
-        self.narrow = [functools.partial(narrow, index=i) for i in range(len(self.widths) - 1)]
-        self.begin, self.result = begin, result
+        self.widths, self.n_episodes = static["widths"], static["n_episodes"]
+        begin, segment, result = (functools.partial(f, **static) for f in _PIECES)
+        self.begin = begin
+        self.pieces = {piece: f for i in range(len(self.widths)) for piece, f in (
+            (("segment", i), functools.partial(segment, index=i)), (("result", i), result))}
+        self.compile_s, self._lowering = 0.0, None
         if jobs is not None:
             self._compile(jobs, from_end)
 
     def _compile(self, jobs: Jobs, from_end: bool) -> None:
-        """Each piece lowered in order (each takes the one before's output), then
-        compiled, the last first when ``from_end``: two processes compiling one pool from
-        both ends meet halfway, and take the rest from the persistent cache."""
-        n_jobs = jnp.int32(0)
-        lowered = {}
-
-        def lower(name, f, *args):
-            lowered[name] = f.func.lower(*args, **f.keywords)
-            return lowered[name].out_info
-
-        pool = lower(("begin",), self.begin, jobs, n_jobs)
-        for i in range(len(self.widths)):
-            lower(("segment", i), self.segment[i], pool, jobs, n_jobs)
-            if i < len(self.narrow):
-                pool = lower(("narrow", i), self.narrow[i], pool)
-        lower(("result",), self.result, pool, jnp.float32(0))
+        """The start and the widest batch lowered, then compiled, the last first when
+        ``from_end``: two processes compiling one pool from both ends meet halfway, and
+        take the rest from the persistent cache."""
+        started = time.perf_counter()
+        begin = self.begin.func.lower(jobs, jnp.int32(0), **self.begin.keywords)
+        self._lowering = (begin.out_info, jobs)
+        lowered = {"begin": begin, ("segment", 0): self._lower(("segment", 0))}
         compiled = {name: lowered[name].compile()
                     for name in (reversed(lowered) if from_end else lowered)}
-        self.begin, self.result = compiled["begin",], compiled["result",]
-        self.segment = [compiled["segment", i] for i in range(len(self.segment))]
-        self.narrow = [compiled["narrow", i] for i in range(len(self.narrow))]
+        self.begin, self.pieces["segment", 0] = compiled["begin"], compiled["segment", 0]
+        self.compile_s += time.perf_counter() - started
+
+    def _lower(self, piece: tuple):
+        """``piece`` (a segment or the result at ``widths[index]``) lowered for the pool
+        gathered to that width."""
+        pool, jobs = self._lowering
+        name, index = piece
+        if index:  # as gathered on the host
+            lanes, job = jax.tree_util.tree_map(
+                lambda x: jax.ShapeDtypeStruct((self.widths[index],) + x.shape[1:], x.dtype),
+                (pool.lanes, pool.job))
+            pool = pool._replace(lanes=lanes, job=job)
+        f = self.pieces[piece]
+        args = (pool, jobs, jnp.int32(0)) if name == "segment" else (pool, jnp.float32(0))
+        return f.func.lower(*args, **f.keywords)
+
+    def _piece(self, name: str, index: int):
+        """A segment or the result at ``widths[index]``, compiled now if ahead-of-time
+        pieces are wanted and it has not been."""
+        piece = (name, index)
+        if self._lowering is not None and isinstance(self.pieces[piece], functools.partial):
+            started = time.perf_counter()
+            self.pieces[piece] = self._lower(piece).compile()
+            self.compile_s += time.perf_counter() - started
+        return self.pieces[piece]
 
     def __call__(self, jobs: Jobs, n_jobs) -> PoolResult:
         n_jobs = jnp.asarray(n_jobs, jnp.int32)
         pool = self.begin(jobs, n_jobs)
-        lane_steps = 0.0
-        for index, width in enumerate(self.widths):
+        lane_steps, index = 0.0, 0
+        while True:
             before, going = int(pool.clock), True
             while going:
-                pool, going, done = self.segment[index](pool, jobs, n_jobs)
+                pool, going, done = self._piece("segment", index)(pool, jobs, n_jobs)
                 _report(done, pool.useful_steps)
-            lane_steps += (int(pool.clock) - before) * width
-            if index < len(self.narrow):
-                pool = self.narrow[index](pool)
-        return self.result(pool, jnp.float32(lane_steps))
+            lane_steps += (int(pool.clock) - before) * self.widths[index]
+            busy = int((np.asarray(pool.job) >= 0).sum())
+            holding = [i for i in range(index + 1, len(self.widths)) if self.widths[i] >= busy]
+            if not busy or not holding:
+                return self._piece("result", index)(pool, jnp.float32(lane_steps))
+            index = holding[-1]
+            pool = _narrow_on_host(pool, self.widths[index], self.n_episodes)
 
 
-NARROWING = 8
-"""How much narrower each batch width of a pool's tail is than the one before, after the
-first (half the pool's lanes)."""
+NARROWING = 4
+"""How much narrower each width of a pool's tail is than the next wider one."""
 
 
 def lane_widths(lanes: int, n_rows: int, narrowest: int | None = None) -> tuple:
-    """The batch widths a pool runs at: ``lanes`` (at most one per job), then, if
-    ``narrowest`` is smaller, half as many, and widths :data:`NARROWING` times narrower
-    down to ``narrowest`` for the tail. Each width compiles its own loop (one without trial
-    starts: 1.5-2 s for W1's program). A batch half full runs at half width: trials stuck
-    for all their episodes (1.5 M steps each) are often tens in a chunk, and each steps
-    as often as its batch does (W2's γ group, two chunks of 250 jobs on one core: 37 s
-    at widths 128, 16, 4; 22 s at 128, 64, 8). One stuck trial runs about twice as fast on
-    4 lanes as on 16."""
+    """The batch widths a pool may run at: ``lanes`` (at most one per job), then, if
+    ``narrowest`` is smaller, ``narrowest`` times powers of :data:`NARROWING` below it,
+    widest first, for the tail. A batch runs until its busy lanes fit a narrower width.
+    Trials stuck for all their episodes (1.5 M steps each) are often tens in a chunk,
+    and each steps as often as its batch does: Table 6.1's γ = 0.1 row, chunks of 100
+    jobs with 27 stuck trials on one core: 10.3 s at widths 100, 25, 8; 4.7 s at 100, 50,
+    8. Each width is a loop to compile (1-1.4 s for Q(λ) on 32×32)."""
     widths = [max(1, min(lanes, n_rows))]
     narrowest = widths[0] if narrowest is None else max(1, min(narrowest, widths[0]))
-    if widths[-1] > narrowest:
-        widths.append(max(narrowest, widths[-1] // 2))
-    while widths[-1] > narrowest:
-        widths.append(max(narrowest, widths[-1] // NARROWING))
+    tail = narrowest
+    while tail < widths[0]:
+        tail *= NARROWING
+    while tail > narrowest:
+        tail //= NARROWING
+        widths.append(tail)
     return tuple(widths)
 
 
@@ -496,8 +533,8 @@ def compile_pool(jobs: Jobs, agent: Agent, n_episodes: int, height: int, width: 
                  report: bool = False, from_end: bool = False, **options):
     """:func:`run_pool` compiled ahead of time for jobs shaped like ``jobs``: returns
     ``(run, seconds)``, ``run(jobs, n_jobs)`` giving a :class:`PoolResult`. A reported
-    pool is compiled in pieces, the last first when ``from_end`` (see
-    :meth:`_Reported._compile`)."""
+    pool is compiled in pieces, the last first when ``from_end``, its narrower batches
+    when a run first reaches them (``run.compile_s`` counts all; see :class:`_Reported`)."""
     start = time.perf_counter()
     static = _static(agent, n_episodes, height, width, jobs.key.shape[0], **options)
     if report:

@@ -1,6 +1,8 @@
 """The pool of lanes: a trial's result depends only on its job, never on the lane count,
 the pool's size or the narrowing of the batch; lanes take new jobs; progress is reported
-from inside the compiled program."""
+as the pool runs; a narrower batch is compiled only when reached."""
+
+import functools
 
 import jax
 import jax.numpy as jnp
@@ -120,12 +122,29 @@ def test_small_loops_are_added_to_the_xla_flags_unless_backend_options_are_set()
     assert pool.with_small_loops(mine) == mine
 
 
+def test_a_reported_pool_goes_to_the_narrowest_width_that_holds_its_busy_lanes():
+    """One job (the other rows padding) on widths 16, 4, 1: the pool goes from 16 lanes to
+    1, and the 4-lane batch, never reached, is never compiled."""
+    rows = jobs(16)
+    run, seconds = pool.compile_pool(rows, AGENT, EPISODES, 8, 8, dynamic=False, lanes=16,
+                                     narrowest=1, report=True)
+    assert run.widths == (16, 4, 1) and 0 < run.compile_s <= seconds
+    result = run(rows, 1)
+    alone = pool.run_pool(take(rows, np.array([0])), AGENT, EPISODES, 8, 8, dynamic=False)
+    np.testing.assert_array_equal(np.asarray(result.steps)[:1], np.asarray(alone.steps))
+    assert int(result.useful_steps) == int(alone.useful_steps)
+    compiled = {piece for piece, f in run.pieces.items()
+                if not isinstance(f, functools.partial)}
+    assert compiled == {("segment", 0), ("segment", 2), ("result", 2)}
+    assert run.compile_s > seconds
+
+
 def test_lane_widths():
     assert pool.lane_widths(128, 1000, 64) == (128, 64)
-    assert pool.lane_widths(128, 1000, 8) == (128, 64, 8)
-    assert pool.lane_widths(128, 1000, 4) == (128, 64, 8, 4)
-    assert pool.lane_widths(128, 1000, 1) == (128, 64, 8, 1)
-    assert pool.lane_widths(128, 40, 16) == (40, 20, 16)
+    assert pool.lane_widths(128, 1000, 8) == (128, 32, 8)
+    assert pool.lane_widths(128, 100, 8) == (100, 32, 8)
+    assert pool.lane_widths(128, 1000, 1) == (128, 64, 16, 4, 1)
+    assert pool.lane_widths(128, 40, 16) == (40, 16)
     assert pool.lane_widths(128, 40) == (40,)
     assert pool.lane_widths(128, 10, 16) == (10,)
 
