@@ -1,15 +1,16 @@
 """Run a sweep config (:mod:`gridjax.config`) into a results directory
 (:mod:`gridjax.results`): the thesis's experiments as one compiled pool per kind of point.
 
-Groups run in order (a ``keep = "best"`` group decides the value later groups use). Within
-a group, points that share a compiled program (:attr:`config.Point.signature`) run as one
+Groups run in batches, in order (a ``keep = "best"`` group decides the value later groups
+use, so a batch ends with it). Within a batch, points that share a compiled program (their
+kind, :attr:`config.Point.signature`, and trace class, :data:`TRACE_CLASSES`) run as one
 pool of (point, trial) jobs, cut into chunks of at most ``chunk_jobs`` jobs. Each finished
 chunk is saved at once, so a sweep stopped at any moment and run again redoes at most the
 chunks that were running, and ends with the same results (whichever process ran which
 chunk: chunks run in worker processes, one core each): a trial's result depends only on
 its point, its index and the seed (and, through the trace size, on the largest γλ among the
-points of its group and kind: sparse traces are exact to float resolution whatever their
-size, so this changes values by rounding at most).
+points of its batch and kind when its own trace is long: sparse traces are exact to float
+resolution whatever their size, so this changes values by rounding at most).
 """
 
 from __future__ import annotations
@@ -52,9 +53,18 @@ balances a batch of a fast and a slow program (trials' lengths are unknown befor
 run). A smaller program of a batch of several runs whole in one worker, which then
 compiles it alone."""
 TRACE_SLOTS = 8
-"""A program's trace capacity is its points' largest, rounded up to a multiple of this, so
-that programs of nearly equal γλ share one compiled pool (each slot costs every step: at
-γλ = 0.45 a trace of 22 slots ran 17 % faster than one of 32)."""
+TRACE_CLASSES = (8, 16)
+"""The trace capacities a point's own is rounded up to, when it fits one: points of one
+kind whose traces are longer share the largest of them (rounded up to a multiple of
+:data:`TRACE_SLOTS`). A short trace is much cheaper per step, a long one about as dear
+whatever its length, and each capacity is a program to compile (5-8 s). A bare Q(λ) step
+on 64 lanes: 59 ns per lane-step at 8 slots, 94 at 12, 215 at 16, 217 at 24, 328 at 88;
+Table 6.1's γ = 0.1 and 0.3 rows, mostly stuck trials, ran on one core in 9 s at 8 slots
+and 11 s at 16 (each with a row or two of short trials beside them), where its γ group
+took 45 s at 24 slots."""
+MAP_BATCH = 64
+"""First maps drawn per call of the compiled map generator: one compile (1.7 s for 32×32)
+serves chunks of every size."""
 RESULTS_ROOT = Path("results")
 
 load_config = configs.load
@@ -88,11 +98,9 @@ def _stack(trees):
 class _Program:
     """Points that share one compiled pool, and how to run a chunk of their jobs."""
 
-    def __init__(self, points: list[configs.Point], cfg: configs.Config, options: dict):
+    def __init__(self, points: list[configs.Point], made: list[Agent], capacities: tuple,
+                 cfg: configs.Config, options: dict):
         self.points, self.cfg, self.options = points, cfg, options
-        made = [p.make_agent() for p in points]
-        capacities = tuple(-(-max(c) // TRACE_SLOTS) * TRACE_SLOTS
-                           for c in zip(*(a.capacities for a in made)))
         self.agent = Agent(made[0].name, made[0].variant, None, made[0].options, capacities)
         self.agent_params = _stack([a.params for a in made])
         self.env_params = _stack([p.env_params() for p in points])
@@ -112,17 +120,22 @@ class _Program:
         """The chunk's jobs padded to ``rows``, their first maps drawn, and the seconds
         spent compiling the map generator (0 when already compiled); a map that could not
         be drawn is an error naming its point."""
-        local = np.array([i for i, _ in chunk] + [chunk[0][0]] * (rows - len(chunk)))
-        trial = np.array([t for _, t in chunk] + [chunk[0][1]] * (rows - len(chunk)))
+        drawn = -(-rows // MAP_BATCH) * MAP_BATCH
+        local = np.array([i for i, _ in chunk] + [chunk[0][0]] * (drawn - len(chunk)))
+        trial = np.array([t for _, t in chunk] + [chunk[0][1]] * (drawn - len(chunk)))
         index = np.array([p.index for p in self.points])[local]
         group = np.array([p.group for p in self.points])[local]
         env = self.points[0].env
-        take = lambda tree: jax.tree_util.tree_map(lambda x: jnp.asarray(x[local]), tree)
-        env_params = take(self.env_params)
+        take = lambda tree, rows: jax.tree_util.tree_map(lambda x: jnp.asarray(x[rows]), tree)
         keys = map_keys(self.cfg.seed, env["maps"], index, group, trial)
-        draw, seconds = _map_generator(keys, env_params, self.points[0], cache)
-        sample, optimal = draw(keys, env_params)
-        missing = np.flatnonzero(~np.asarray(sample.found)[:len(chunk)])
+        env_params = take(self.env_params, local)
+        draw, seconds = _map_generator(keys[:MAP_BATCH], take(env_params, slice(MAP_BATCH)),
+                                       self.points[0], cache)
+        block = lambda start: draw(keys[start:start + MAP_BATCH],
+                                   take(env_params, slice(start, start + MAP_BATCH)))
+        sample, optimal = jax.tree_util.tree_map(
+            lambda *x: np.concatenate(x)[:rows], *(block(s) for s in range(0, drawn, MAP_BATCH)))
+        missing = np.flatnonzero(~sample.found[:len(chunk)])
         if missing.size:
             point = self.points[local[missing[0]]]
             height, width = point.size
@@ -130,9 +143,10 @@ class _Program:
                 f"env.density: {point.env['density']} leaves no path from start to goal in "
                 f"{point.env['max_attempts']} attempts on a {height}x{width} map (point "
                 f"{point.index}, {point.values or 'the base point'}); lower it")
-        jobs = pool.Jobs(trial_keys(self.cfg.seed, index, trial), take(self.agent_params),
-                         env_params, sample.grid, priority=optimal)
-        return jobs, np.asarray(optimal), seconds
+        jobs = pool.Jobs(trial_keys(self.cfg.seed, index[:rows], trial[:rows]),
+                         take(self.agent_params, local[:rows]), take(env_params, slice(rows)),
+                         jnp.asarray(sample.grid), priority=jnp.asarray(optimal))
+        return jobs, optimal, seconds
 
     def key(self, rows: int) -> tuple:
         """What the compiled pool for chunks of ``rows`` jobs depends on."""
@@ -185,11 +199,27 @@ def _map_generator(keys, env_params, point: configs.Point, cache: dict):
     return cache[key], time.perf_counter() - start
 
 
+def _trace_class(capacity: int, largest: int) -> int:
+    """The trace capacity a program gives a point that needs ``capacity`` slots, when the
+    longest trace of its kind in the batch needs ``largest`` (see :data:`TRACE_CLASSES`)."""
+    return next((c for c in TRACE_CLASSES if capacity <= c),
+                -(-largest // TRACE_SLOTS) * TRACE_SLOTS)
+
+
 def _programs(points, cfg, options) -> list[_Program]:
-    by_signature: dict = {}
-    for point in points:
-        by_signature.setdefault(point.signature, []).append(point)
-    return [_Program(group, cfg, options) for group in by_signature.values()]
+    """The batch's points as programs: one per kind (:attr:`config.Point.signature`) and
+    trace class (:func:`_trace_class`), in the order of their first points."""
+    made = [p.make_agent() for p in points]
+    largest: dict = {}
+    for point, agent in zip(points, made):
+        top = largest.get(point.signature, agent.capacities)
+        largest[point.signature] = tuple(map(max, top, agent.capacities))
+    by_key: dict = {}
+    for point, agent in zip(points, made):
+        capacities = tuple(map(_trace_class, agent.capacities, largest[point.signature]))
+        by_key.setdefault((point.signature, capacities), []).append((point, agent))
+    return [_Program([p for p, _ in members], [a for _, a in members], capacities, cfg,
+                     options) for (_, capacities), members in by_key.items()]
 
 
 def _cap(point: configs.Point) -> int:
@@ -207,7 +237,7 @@ class _Task:
     """One chunk to run: enough to rebuild it in another process from the config."""
     raw: dict
     kept: dict
-    group: int
+    groups: tuple  # the batch
     program: int
     chunk: int
     alone: bool    # the only program of its batch
@@ -219,23 +249,24 @@ def _run_task(task: _Task, sink: Callable, cache: dict,
               from_end: bool = False) -> tuple[dict, float]:
     """Run one chunk and save it: returns what was saved and the seconds spent compiling."""
     cfg = configs.from_dict(task.raw)
-    points = [p for p in cfg.points(task.kept) if p.group == task.group]
+    points = [p for p in cfg.points(task.kept) if p.group in task.groups]
     program = _programs(points, cfg, task.options)[task.program]
     chunks = program.chunks(task.alone)
     chunk = chunks[task.chunk]
     run_chunk, seconds = program.compiled(len(chunks[0]), cache, from_end)
     jobs, optimal, map_seconds = program.job_arrays(chunk, len(chunks[0]), cache)
-    began = time.perf_counter()
+    began, compiled_before = time.perf_counter(), run_chunk.compile_s
     with pool.reporting(sink):
         result = jax.tree_util.tree_map(np.asarray, run_chunk(jobs, len(chunk)))
+    narrower_seconds = run_chunk.compile_s - compiled_before  # narrower batches compiled
     saved = {"point": np.array([program.points[i].index for i, _ in chunk]),
              "trial": np.array([t for _, t in chunk]),
              "steps": result.steps[:len(chunk)], "optimal": optimal[:len(chunk)],
              "useful_steps": np.uint64(result.useful_steps),
              "lane_steps": np.float64(result.lane_steps),
-             "seconds": np.float64(time.perf_counter() - began)}
+             "seconds": np.float64(time.perf_counter() - began - narrower_seconds)}
     results.save_arrays(Path(task.path), **saved)
-    return saved, seconds + map_seconds
+    return saved, seconds + map_seconds + narrower_seconds
 
 
 _JAX_SETTINGS = ("jax_enable_x64", "jax_compilation_cache_dir",
@@ -373,18 +404,17 @@ def run(cfg: configs.Config, out=None, *, on_progress: Callable | None = None,
 
     try:
         for batch in _batches(cfg.groups):
-            programs = [(group, p_index, program) for group in batch
-                        for p_index, program in enumerate(_programs(
-                            [p for p in cfg.points(kept) if p.group == group], cfg, options))]
+            programs = _programs([p for p in cfg.points(kept) if p.group in batch], cfg,
+                                 options)
             tasks, keys = [], []
             alone = len(programs) == 1
-            for group, p_index, program in programs:
+            for p_index, program in enumerate(programs):
                 chunks = program.chunks(alone)
                 for c_index, chunk in enumerate(chunks):
-                    path = out / "chunks" / f"g{group:02d}-p{p_index:02d}-c{c_index:04d}.npz"
+                    path = out / "chunks" / f"g{batch[0]:02d}-p{p_index:02d}-c{c_index:04d}.npz"
                     if not path.exists():
-                        tasks.append(_Task(cfg.raw, kept, group, p_index, c_index, alone,
-                                           options, str(path)))
+                        tasks.append(_Task(cfg.raw, kept, tuple(batch), p_index, c_index,
+                                           alone, options, str(path)))
                         keys.append(program.key(len(chunks[0])))
                         continue
                     saved = results.load_arrays(path)

@@ -255,6 +255,27 @@ def test_workers_share_a_temporary_cache_unless_one_is_configured(monkeypatch):
     assert not shared.exists()
 
 
+def test_points_share_a_program_by_kind_and_trace_class_across_the_groups_of_a_batch():
+    """Short traces (γλ = 0.05, 0.09: 7 and 8 slots; 0.15: 10) get 8 or 16 slots; longer
+    ones share the batch's longest (γλ = 0.81: 85 slots, rounded up to 88)."""
+    cfg = sweep.config_from_dict({
+        "name": "classes", "trials": 2, "episodes": 2, "env": {"size": 8},
+        "agent": {"name": "qlambda", "lam": 0.5, "gamma": 0.9},
+        "vary": [{"param": "agent.gamma", "values": [0.1, 0.3, 0.9], "keep": 0.9},
+                 {"param": "agent.lam", "values": [0.1, 0.9], "keep": 0.9}]})
+    points = cfg.points()
+    assert sweep._batches(cfg.groups) == [[0, 1]]
+    options = dict(lanes=4, narrowest=1, chunk_jobs=8)
+    programs = sweep._programs(points, cfg, options)
+    classes = {p.agent.capacities: [q.values for q in p.points] for p in programs}
+    assert classes == {
+        (8,): [{"agent.gamma": 0.1}, {"agent.gamma": 0.9, "agent.lam": 0.1}],
+        (16,): [{"agent.gamma": 0.3}],
+        (88,): [{"agent.gamma": 0.9}, {"agent.gamma": 0.9, "agent.lam": 0.9}]}
+    # each program's agents keep their own parameters
+    assert [float(g) for g in programs[0].agent_params.gamma] == [0.1, 0.9]
+
+
 def test_groups_run_together_until_one_keeps_its_best_value():
     fixed, best = {"keep": 0.5}, {"keep": "best"}
     assert sweep._batches([fixed, best, fixed, fixed]) == [[0, 1], [2, 3]]
