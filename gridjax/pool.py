@@ -406,8 +406,8 @@ class _Reported:
     compilation cache (sweep workers share what each compiled). When no jobs are left and
     few lanes are busy, the busy lanes go on, gathered on the host, at the narrowest of
     the pool's widths that holds them all; a width no run reaches is never compiled.
-    Given ``jobs``, the pool's start, widest batch and result are compiled ahead of time
-    for jobs shaped like them, and a narrower batch when first reached (``compile_s``
+    Given ``jobs``, the pool's start and widest batch are compiled ahead of time for jobs
+    shaped like them, a narrower batch and the result when first reached (``compile_s``
     counts the seconds); otherwise each piece compiles when first called."""
 
     def __init__(self, static: dict, jobs: Jobs = None, from_end: bool = False):
