@@ -205,19 +205,27 @@ class _Program:
         """Write the results of the lanes ``chosen`` (out of range: none) at their jobs."""
         width = pool.job.shape[0]
         lanes, job = _take(pool.lanes, chosen), pool.job[jnp.minimum(chosen, width - 1)]
-        target = jnp.where(chosen < width, job, pool.steps.shape[0])
+        target = jnp.where((chosen < width) & (job >= 0), job, pool.steps.shape[0])
         pool = pool._replace(steps=pool.steps.at[target].set(lanes.steps, mode="drop"))
         if self.keep_final:
             lanes = jax.vmap(self.trial.finish)(lanes)
             pool = pool._replace(final=_put(pool.final, target, (lanes.agent, lanes.env)))
         return pool
 
+    def _due(self, pool: _Pool, n_jobs, hand_out: bool):
+        """The lanes whose trial ended, and, when ``hand_out`` (static) and jobs are left,
+        the free ones."""
+        due = (pool.job >= 0) & ~jax.vmap(self.trial.running)(pool.lanes)
+        if hand_out:
+            due |= (pool.job < 0) & (pool.next_job < n_jobs)
+        return due
+
     def _finish_trials(self, pool: _Pool, jobs: Jobs, n_jobs, hand_out: bool) -> _Pool:
-        """Hand in the lanes whose trial ended, and give them the next jobs unless not
-        ``hand_out`` (static: none are left)."""
+        """Hand in the lanes whose trial ended, and give them, and free lanes, the next
+        jobs unless not ``hand_out`` (static: none are left)."""
         width = pool.job.shape[0]
-        ended = (pool.job >= 0) & ~jax.vmap(self.trial.running)(pool.lanes)
-        (chosen,) = jnp.nonzero(ended, size=trial_slots(width), fill_value=width)
+        (chosen,) = jnp.nonzero(self._due(pool, n_jobs, hand_out), size=trial_slots(width),
+                                fill_value=width)
         valid = chosen < width
         pool = self._hand_in(pool, chosen)
         if not hand_out:
@@ -247,8 +255,7 @@ class _Program:
         pool = jax.lax.cond(pool.lanes.waiting.any(), self._restart_episodes, lambda p: p,
                             pool)
         if self.pooled:
-            ended = (pool.job >= 0) & ~jax.vmap(self.trial.running)(pool.lanes)
-            pool = jax.lax.cond(ended.any(),
+            pool = jax.lax.cond(self._due(pool, n_jobs, hand_out).any(),
                                 lambda p: self._finish_trials(p, jobs, n_jobs, hand_out),
                                 lambda p: p, pool)
         return pool
@@ -265,24 +272,36 @@ class _Program:
         return (pool.job >= 0) & jax.vmap(self.trial.running)(pool.lanes)
 
     def begin(self, jobs: Jobs, n_jobs, lanes: int) -> _Pool:
-        """A pool of ``lanes`` lanes, each begun on one of the first jobs in ``order``."""
+        """A pool of ``lanes`` lanes. A pooled one starts with every lane free, and its
+        first iterations hand out the first jobs in ``order`` (so its start holds no trial
+        start to compile); otherwise each lane is begun on one of them."""
         n_rows = jobs.key.shape[0]
         order = _order(jobs.priority, n_jobs, n_rows)
-        job = jnp.where(jnp.arange(lanes) < n_jobs, order[:lanes], -1)
-        first = self.start(jobs, job, job >= 0)
+        if self.pooled:
+            job = jnp.full(lanes, -1, jnp.int32)
+            shapes = jax.eval_shape(self.start, jobs, job, job >= 0)
+            row = _take(jobs, jnp.zeros(lanes, jnp.int32))  # parameters that pass their checks
+            first = self._idle_unless(jax.tree_util.tree_map(
+                lambda s: jnp.zeros(s.shape, s.dtype),
+                shapes._replace(agent_params=None, env_params=None)), False)._replace(
+                    agent_params=row.agent_params, env_params=row.env_params)
+            handed_out = jnp.int32(0)
+        else:
+            job = jnp.where(jnp.arange(lanes) < n_jobs, order[:lanes], -1)
+            first = self.start(jobs, job, job >= 0)
+            handed_out = jnp.minimum(n_jobs, lanes)
         final = None
         if self.keep_final:
             final = jax.tree_util.tree_map(
                 lambda x: jnp.zeros((n_rows,) + x.shape[1:], x.dtype), (first.agent, first.env))
-        return _Pool(first, job, jnp.minimum(n_jobs, lanes), order,
+        return _Pool(first, job, handed_out, order,
                      jnp.zeros((n_rows, self.trial.n_episodes), jnp.int32), final,
                      jnp.uint32(0), jnp.int32(0))
 
     def going(self, pool: _Pool, n_jobs, narrower: int):
-        """Whether a batch goes on: some lane is busy, and jobs are left or more lanes are
-        busy than ``narrower`` (the next width; 0: none)."""
-        busy = self.busy(pool).sum()
-        return (busy > 0) & ~((pool.next_job >= n_jobs) & (busy <= narrower))
+        """Whether a batch goes on: jobs are left, or more lanes are busy than
+        ``narrower`` (the next width; 0: none)."""
+        return (pool.next_job < n_jobs) | (self.busy(pool).sum() > narrower)
 
     def run_width(self, pool: _Pool, jobs: Jobs, n_jobs, widths: tuple, index: int,
                   iterations=None) -> _Pool:
