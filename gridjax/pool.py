@@ -34,14 +34,19 @@ iteration's first steps waits out the rest (an episode lasts tens of steps). W1'
 one core: 2.3 M agent-steps/s with one step, 2.8-2.9 M with four."""
 REPORT_EVERY = 1024
 """Iterations of a pool's widest batch between two progress reports."""
-COMPILER_OPTIONS = {"xla_cpu_use_fusion_emitters": False} | (
+COMPILER_OPTIONS = {"xla_cpu_use_fusion_emitters": False,
+                    "xla_cpu_experimental_ynn_fusion_type": ""} | (
     {} if "xla_backend_optimization_level" in os.environ.get("XLA_FLAGS", "")
     else {"xla_backend_optimization_level": 1})
 """XLA options a pool is compiled with: XLA's older CPU loop emitters run a pool's many
 small per-lane fusions faster (1.1-1.2 M against 0.8-1.0 M agent-steps/s, W1 on one core)
-and compile faster; LLVM's optimisation level 1 (unless ``XLA_FLAGS`` sets one) compiles
-faster again and runs no slower than the default (W1's pool on one core: 8.8 → 6.4 s,
-2.06 → 2.36 M agent-steps/s)."""
+and compile faster; no YNNPACK fusions, which XLA otherwise makes of a wide batch's trace
+reads (a max over slots of [lanes, 4, slots] values) and which keep its loop from being
+emitted as one kernel (:data:`SMALL_LOOPS_FLAG`): a bare 16-slot Q(λ) step on 128 lanes
+24.9 → 12.4 µs, Table 6.1's 16-slot chunks' widest batch 31 → 19 µs per step; LLVM's
+optimisation level 1 (unless ``XLA_FLAGS`` sets one) compiles faster again and runs no
+slower than the default (W1's pool on one core: 8.8 → 6.4 s, 2.06 → 2.36 M
+agent-steps/s)."""
 
 SMALL_LOOPS_FLAG = ("--xla_backend_extra_options="
                     "xla_cpu_small_while_loop_byte_threshold=1000000000000")
@@ -51,8 +56,8 @@ runs each operation of each iteration as a separate task: a narrow batch then st
 fraction of the time (a 4-lane bare step 3.5 → 1.3 µs, one lane 2.9 → 1.1 µs), which is
 what a trial stuck for all its episodes waits on. XLA reads ``XLA_FLAGS`` once, when JAX
 starts its backend; sweep workers set it (see :func:`with_small_loops`). A loop holding a
-host callback or a library fusion (XLA's YNNPACK fusions, found in a 128-lane step) stays
-as it is."""
+host callback or a library fusion (XLA's YNNPACK fusions, off in :data:`COMPILER_OPTIONS`)
+stays as it is."""
 
 
 def with_small_loops(xla_flags: str) -> str:
