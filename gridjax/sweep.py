@@ -71,18 +71,20 @@ load_config = configs.load
 config_from_dict = configs.from_dict
 
 
-def trial_keys(seed: int, point_index, trial):
-    """The key of each (point, trial): the only randomness a trial has besides its map."""
-    root = jax.random.fold_in(jax.random.key(seed), 0)
+def trial_keys(root, point_index, trial):
+    """The key of each (point, trial) of a sweep whose key is ``root``
+    (``jax.random.key(seed)``): the only randomness a trial has besides its map."""
+    root = jax.random.fold_in(root, 0)
     return jax.vmap(lambda p, t: jax.random.fold_in(jax.random.fold_in(root, p), t))(
         jnp.asarray(point_index), jnp.asarray(trial))
 
 
-def map_keys(seed: int, mode: str, point_index, group, trial):
-    """The key each (point, trial) draws its first map from, per ``env.maps`` mode
-    (:data:`config.MAP_MODES`): equal keys and equal densities give equal maps."""
-    root = jax.random.fold_in(jax.random.key(seed), 1)
-    zero = np.zeros_like(trial)
+def map_keys(root, mode: str, point_index, group, trial):
+    """The key each (point, trial) of a sweep whose key is ``root`` draws its first map
+    from, per ``env.maps`` mode (:data:`config.MAP_MODES`): equal keys and equal densities
+    give equal maps."""
+    root = jax.random.fold_in(root, 1)
+    zero = jnp.zeros_like(trial)
     outer, inner = {"per_trial": (group, trial), "per_job": (point_index, trial),
                     "per_point": (point_index, zero), "per_group": (group, zero),
                     "shared": (zero, zero)}[mode]
@@ -105,6 +107,7 @@ class _Program:
         self.agent_params = _stack([a.params for a in made])
         self.env_params = _stack([p.env_params() for p in points])
         self.jobs = [(i, trial) for i in range(len(points)) for trial in range(cfg.trials)]
+        self.root = jax.random.key(cfg.seed)
 
     def chunks(self, alone: bool) -> list[list[tuple[int, int]]]:
         """The jobs in chunks of at most ``options["chunk_jobs"]``, dealt out in turn (so
@@ -125,16 +128,14 @@ class _Program:
         trial = np.array([t for _, t in chunk] + [chunk[0][1]] * (drawn - len(chunk)))
         index = np.array([p.index for p in self.points])[local]
         group = np.array([p.group for p in self.points])[local]
-        env = self.points[0].env
-        take = lambda tree, rows: jax.tree_util.tree_map(lambda x: jnp.asarray(x[rows]), tree)
-        keys = map_keys(self.cfg.seed, env["maps"], index, group, trial)
+        take = lambda tree, rows: jax.tree_util.tree_map(lambda x: x[rows], tree)
         env_params = take(self.env_params, local)
-        draw, seconds = _map_generator(keys[:MAP_BATCH], take(env_params, slice(MAP_BATCH)),
-                                       self.points[0], cache)
-        block = lambda start: draw(keys[start:start + MAP_BATCH],
-                                   take(env_params, slice(start, start + MAP_BATCH)))
-        sample, optimal = jax.tree_util.tree_map(
-            lambda *x: np.concatenate(x)[:rows], *(block(s) for s in range(0, drawn, MAP_BATCH)))
+        block = lambda start: (self.root, *take((index, group, trial, env_params),
+                                                slice(start, start + MAP_BATCH)))
+        draw, seconds = _job_generator(block(0), self.points[0], cache)
+        keys, sample, optimal = jax.tree_util.tree_map(
+            lambda *x: np.concatenate(x)[:rows],
+            *(draw(*block(start)) for start in range(0, drawn, MAP_BATCH)))
         missing = np.flatnonzero(~sample.found[:len(chunk)])
         if missing.size:
             point = self.points[local[missing[0]]]
@@ -143,9 +144,8 @@ class _Program:
                 f"env.density: {point.env['density']} leaves no path from start to goal in "
                 f"{point.env['max_attempts']} attempts on a {height}x{width} map (point "
                 f"{point.index}, {point.values or 'the base point'}); lower it")
-        jobs = pool.Jobs(trial_keys(self.cfg.seed, index[:rows], trial[:rows]),
-                         take(self.agent_params, local[:rows]), take(env_params, slice(rows)),
-                         jnp.asarray(sample.grid), priority=jnp.asarray(optimal))
+        jobs = pool.Jobs(jax.random.wrap_key_data(keys), take(self.agent_params, local[:rows]),
+                         take(env_params, slice(rows)), sample.grid, priority=optimal)
         return jobs, optimal, seconds
 
     def key(self, rows: int) -> tuple:
@@ -175,27 +175,30 @@ class _Program:
         return cache[key], seconds + map_seconds
 
 
-@functools.partial(jax.jit, static_argnames=("height", "width", "generator", "max_attempts",
-                                             "dynamic"))
-def _draw_maps(keys, env_params, height: int, width: int, generator: str, max_attempts: int,
-               dynamic: bool):
-    """First maps, and their optimal distances."""
+@functools.partial(jax.jit, static_argnames=("mode", "height", "width", "generator",
+                                             "max_attempts", "dynamic"))
+def _draw_jobs(root, point_index, group, trial, env_params, mode: str, height: int,
+               width: int, generator: str, max_attempts: int, dynamic: bool):
+    """Jobs' trial keys (their data), first maps and the maps' optimal distances."""
     env = GridWorld(height, width, generator, max_attempts, dynamic=dynamic)
-    sample = jax.vmap(env.draw_map)(keys, env_params)
-    return sample, jax.vmap(maps.optimal_distance)(sample.grid)
+    sample = jax.vmap(env.draw_map)(map_keys(root, mode, point_index, group, trial),
+                                    env_params)
+    return (jax.random.key_data(trial_keys(root, point_index, trial)), sample,
+            jax.vmap(maps.optimal_distance)(sample.grid))
 
 
-def _map_generator(keys, env_params, point: configs.Point, cache: dict):
-    """The compiled first-map generator for ``point``'s map shape, and its compile
-    seconds (0 when already compiled)."""
+def _job_generator(args, point: configs.Point, cache: dict):
+    """:func:`_draw_jobs` compiled for ``point``'s kind of map and arguments shaped like
+    ``args``, and its compile seconds (0 when already compiled)."""
     height, width = point.size
-    static = dict(height=height, width=width, generator=point.env["generator"],
-                  max_attempts=point.env["max_attempts"], dynamic=point.signature[-1])
-    key = ("maps", keys.shape[0]) + tuple(static.values())
+    static = dict(mode=point.env["maps"], height=height, width=width,
+                  generator=point.env["generator"], max_attempts=point.env["max_attempts"],
+                  dynamic=point.signature[-1])
+    key = ("maps", args[1].shape[0]) + tuple(static.values())
     if key in cache:
         return cache[key], 0.0
     start = time.perf_counter()
-    cache[key] = _draw_maps.lower(keys, env_params, **static).compile(pool.COMPILER_OPTIONS)
+    cache[key] = _draw_jobs.lower(*args, **static).compile(pool.COMPILER_OPTIONS)
     return cache[key], time.perf_counter() - start
 
 
