@@ -12,6 +12,7 @@ parameters), never on the lane that ran it, the lane count or the pool's size.
 from __future__ import annotations
 
 import functools
+import itertools
 import os
 import time
 from typing import Callable, NamedTuple
@@ -309,10 +310,10 @@ class _Program:
         return (pool.next_job < n_jobs) | (self.busy(pool).sum() > narrower)
 
     def run_width(self, pool: _Pool, jobs: Jobs, n_jobs, widths: tuple, index: int,
-                  iterations=None) -> _Pool:
-        """Iterations at ``widths[index]`` while :meth:`going`, at most ``iterations``. A
-        narrower batch starts when no jobs are left: its loop holds no trial starts."""
-        narrower = (widths + (0,))[index + 1]
+                  narrower, iterations=None) -> _Pool:
+        """Iterations at ``widths[index]`` while :meth:`going` (towards ``narrower``
+        lanes), at most ``iterations``. A narrower batch starts when no jobs are left: its
+        loop holds no trial starts."""
         going = lambda p: self.going(p, n_jobs, narrower)
         if iterations is not None:
             end = pool.clock + iterations * STEPS_PER_ITERATION
@@ -340,7 +341,7 @@ class _Program:
         lane_steps = jnp.float32(0)
         for index, width in enumerate(widths):
             before = pool.clock
-            pool = self.run_width(pool, jobs, n_jobs, widths, index)
+            pool = self.run_width(pool, jobs, n_jobs, widths, index, (widths + (0,))[index + 1])
             lane_steps += (pool.clock - before).astype(jnp.float32) * width
             if index + 1 < len(widths):
                 pool = self.narrow(pool, widths[index + 1])
@@ -374,15 +375,15 @@ def _begin(jobs: Jobs, n_jobs, **static) -> _Pool:
     return _program(jobs.key.shape[0], **static).begin(jobs, n_jobs, static["widths"][0])
 
 
-def _segment(pool: _Pool, jobs: Jobs, n_jobs, index: int, **static):
+def _segment(pool: _Pool, jobs: Jobs, n_jobs, narrower, index: int, **static):
     """At most :data:`REPORT_EVERY` iterations at ``widths[index]`` (more for a narrower
-    batch, whose iterations are quicker): the pool, whether the batch goes on, and the
-    jobs done."""
+    batch, whose iterations are quicker), until no jobs are left and at most ``narrower``
+    lanes are busy: the pool, the jobs done, and which lanes are busy."""
     program = _program(jobs.key.shape[0], **static)
     widths = static["widths"]
     iterations = REPORT_EVERY * max(1, widths[0] // widths[index])
-    pool = program.run_width(pool, jobs, n_jobs, widths, index, iterations)
-    return pool, program.going(pool, n_jobs, (widths + (0,))[index + 1]), program.done(pool)
+    pool = program.run_width(pool, jobs, n_jobs, widths, index, narrower, iterations)
+    return pool, program.done(pool), program.busy(pool)
 
 
 def _result(pool: _Pool, lane_steps, **static) -> PoolResult:
@@ -423,39 +424,76 @@ def _narrow_on_host(pool: _Pool, narrower: int, n_episodes: int) -> _Pool:
     return pool._replace(lanes=lanes, job=np.where(live, job[keep], -1).astype(job.dtype))
 
 
+NARROW_COMPILE_SHARE = 0.4
+"""A narrower batch's compile, as a share of the pool's start and widest batch (which
+hands out jobs): for Q(λ) on 32×32, 1.2 s against 3.1-3.3 s, lowering included."""
+
+
+RECENT_EPISODES = 5
+"""Episodes whose mean length estimates a lane's next ones (a learning trial's episodes
+shorten; a stuck one's last the cap)."""
+
+
+def _plan(remaining, width: int, narrower: tuple, lane_step_s: float,
+          compile_s: tuple) -> tuple:
+    """The widths of ``narrower`` (widest first) a batch of ``width`` lanes goes on at,
+    for the least time, when its busy lanes have ``remaining`` steps left (estimates):
+    a batch runs until its busy lanes fit the next width of the plan, each lane-step
+    costs ``lane_step_s`` seconds and each width of ``narrower`` costs ``compile_s``
+    seconds to compile (0 when compiled). Of plans that take as long, the one of fewest
+    widths."""
+    left = np.sort(np.asarray(remaining, float))[::-1]
+    until = lambda busy: left[busy] if busy < left.size else 0.0  # steps to at most busy
+    best, least = (), np.inf
+    for count in range(len(narrower) + 1):
+        for plan in itertools.combinations(range(len(narrower)), count):
+            seconds, start, current = 0.0, 0.0, width
+            for i in plan:
+                end = until(narrower[i])
+                seconds += (end - start) * current * lane_step_s + compile_s[i]
+                start, current = end, narrower[i]
+            seconds += (until(0) - start) * current * lane_step_s
+            if seconds < least:
+                best, least = tuple(narrower[i] for i in plan), seconds
+    return best
+
+
 class _Reported:
     """A pool run from the host in segments, reporting progress after each to the
     :class:`reporting` sinks: the compiled loops hold no host callback, so XLA may emit
     them as one kernel (:data:`SMALL_LOOPS_FLAG`) and JAX may keep them in its persistent
-    compilation cache (sweep workers share what each compiled). When no jobs are left and
-    few lanes are busy, the busy lanes go on, gathered on the host, at the narrowest of
-    the pool's widths that holds them all; a width no run reaches is never compiled.
-    Given ``jobs``, the pool's start and widest batch are compiled ahead of time for jobs
-    shaped like them, a narrower batch and the result when first reached (``compile_s``
-    counts the seconds); otherwise each piece compiles when first called."""
+    compilation cache (sweep workers share what each compiled).
 
-    def __init__(self, static: dict, jobs: Jobs = None, from_end: bool = False):
+    The pool's start and widest batch are compiled ahead of time, for jobs shaped like
+    ``jobs`` (or the first jobs run). When no jobs are left, the busy lanes may go on,
+    gathered on the host, at a narrower width that holds them, compiled when first
+    reached: after each segment, the pool takes the widths that finish soonest
+    (:func:`_plan`), from what each busy lane's trial has left (its steps per episode
+    so far, times the episodes left), the seconds a lane-step took in the last segment
+    and the seconds a width not compiled would take to compile. A short tail then stays
+    wide, and a long one (trials stuck for all their episodes) narrows. ``compile_s``
+    counts every compile's seconds."""
+
+    def __init__(self, static: dict, jobs: Jobs = None):
         self.widths, self.n_episodes = static["widths"], static["n_episodes"]
         begin, segment, result = (functools.partial(f, **static) for f in _PIECES)
         self.begin = begin
         self.pieces = {piece: f for i in range(len(self.widths)) for piece, f in (
             (("segment", i), functools.partial(segment, index=i)), (("result", i), result))}
-        self.compile_s, self._lowering = 0.0, None
+        self.compile_s, self._lowering, self._narrow_compile_s = 0.0, None, 0.0
         if jobs is not None:
-            self._compile(jobs, from_end)
+            self._compile(jobs)
 
-    def _compile(self, jobs: Jobs, from_end: bool) -> None:
-        """The start and the widest batch lowered, then compiled, the last first when
-        ``from_end``: two processes compiling one pool from both ends meet halfway, and
-        take the rest from the persistent cache."""
+    def _compile(self, jobs: Jobs) -> None:
+        """The start and the widest batch, compiled."""
         started = time.perf_counter()
         begin = self.begin.func.lower(jobs, jnp.int32(0), **self.begin.keywords)
         self._lowering = (begin.out_info, jobs)
-        lowered = {"begin": begin, ("segment", 0): self._lower(("segment", 0))}
-        compiled = {name: lowered[name].compile()
-                    for name in (reversed(lowered) if from_end else lowered)}
-        self.begin, self.pieces["segment", 0] = compiled["begin"], compiled["segment", 0]
-        self.compile_s += time.perf_counter() - started
+        self.begin = begin.compile()
+        self.pieces["segment", 0] = self._lower(("segment", 0)).compile()
+        seconds = time.perf_counter() - started
+        self.compile_s += seconds
+        self._narrow_compile_s = NARROW_COMPILE_SHARE * seconds
 
     def _lower(self, piece: tuple):
         """``piece`` (a segment or the result at ``widths[index]``) lowered for the pool
@@ -468,35 +506,69 @@ class _Reported:
                 (pool.lanes, pool.job))
             pool = pool._replace(lanes=lanes, job=job)
         f = self.pieces[piece]
-        args = (pool, jobs, jnp.int32(0)) if name == "segment" else (pool, jnp.float32(0))
+        args = ((pool, jobs, jnp.int32(0), jnp.int32(0)) if name == "segment"
+                else (pool, jnp.float32(0)))
         return f.func.lower(*args, **f.keywords)
 
+    def _compiled(self, index: int) -> bool:
+        return not isinstance(self.pieces["segment", index], functools.partial)
+
     def _piece(self, name: str, index: int):
-        """A segment or the result at ``widths[index]``, compiled now if ahead-of-time
-        pieces are wanted and it has not been."""
+        """A segment or the result at ``widths[index]``, compiled now if it has not been
+        (a segment's seconds become the estimate for the next width)."""
         piece = (name, index)
-        if self._lowering is not None and isinstance(self.pieces[piece], functools.partial):
+        if isinstance(self.pieces[piece], functools.partial):
             started = time.perf_counter()
             self.pieces[piece] = self._lower(piece).compile()
-            self.compile_s += time.perf_counter() - started
+            seconds = time.perf_counter() - started
+            self.compile_s += seconds
+            if name == "segment":
+                self._narrow_compile_s = seconds
         return self.pieces[piece]
 
+    def _remaining(self, pool: _Pool, busy) -> np.ndarray:
+        """Steps each busy lane's trial has left, estimated: the episodes left times the
+        mean of its last :data:`RECENT_EPISODES` episodes, or its current episode's steps
+        so far if more (at least one)."""
+        episode = np.asarray(pool.lanes.episode)[busy]
+        steps = np.asarray(pool.lanes.steps)[busy]
+        column = np.arange(steps.shape[1])
+        recent = (column < episode[:, None]) & (column >= episode[:, None] - RECENT_EPISODES)
+        mean = (steps * recent).sum(1) / np.maximum(recent.sum(1), 1)
+        current = np.asarray(pool.lanes.env.time)[busy]
+        return (self.n_episodes - episode) * np.maximum(np.maximum(mean, current), 1)
+
     def __call__(self, jobs: Jobs, n_jobs) -> PoolResult:
+        if self._lowering is None:
+            self._compile(jobs)
         n_jobs = jnp.asarray(n_jobs, jnp.int32)
         pool = self.begin(jobs, n_jobs)
-        lane_steps, index = 0.0, 0
+        lane_steps, index, lane_step_s = 0.0, 0, 0.0
+        narrower = (self.widths + (0,))[1]  # while jobs are left
         while True:
-            before, going = int(pool.clock), True
-            while going:
-                pool, going, done = self._piece("segment", index)(pool, jobs, n_jobs)
-                _report(done, pool.useful_steps)
-            lane_steps += (int(pool.clock) - before) * self.widths[index]
-            busy = int((np.asarray(pool.job) >= 0).sum())
-            holding = [i for i in range(index + 1, len(self.widths)) if self.widths[i] >= busy]
-            if not busy or not holding:
+            segment, clock = self._piece("segment", index), int(pool.clock)
+            started = time.perf_counter()
+            pool, done, busy = segment(pool, jobs, n_jobs, jnp.int32(narrower))
+            _report(done, pool.useful_steps)
+            ran = int(pool.clock) - clock
+            lane_steps += ran * self.widths[index]
+            if ran:
+                lane_step_s = (time.perf_counter() - started) / (ran * self.widths[index])
+            busy = np.asarray(busy)
+            if not busy.any():
                 return self._piece("result", index)(pool, jnp.float32(lane_steps))
-            index = holding[-1]
-            pool = _narrow_on_host(pool, self.widths[index], self.n_episodes)
+            if int(pool.next_job) < int(n_jobs):
+                continue
+            candidates = range(index + 1, len(self.widths))
+            plan = _plan(self._remaining(pool, busy), self.widths[index],
+                         tuple(self.widths[i] for i in candidates), lane_step_s,
+                         tuple(0.0 if self._compiled(i) else self._narrow_compile_s
+                               for i in candidates))
+            holding = [width for width in plan if width >= busy.sum()]
+            if holding:
+                index = self.widths.index(holding[-1])
+                pool = _narrow_on_host(pool, self.widths[index], self.n_episodes)
+            narrower = next((width for width in plan if width < busy.sum()), 0)
 
 
 NARROWING = 4
@@ -554,15 +626,15 @@ def run_pool(jobs: Jobs, agent: Agent, n_episodes: int, height: int, width: int,
 
 
 def compile_pool(jobs: Jobs, agent: Agent, n_episodes: int, height: int, width: int, *,
-                 report: bool = False, from_end: bool = False, **options):
+                 report: bool = False, **options):
     """:func:`run_pool` compiled ahead of time for jobs shaped like ``jobs``: returns
     ``(run, seconds)``, ``run(jobs, n_jobs)`` giving a :class:`PoolResult`. A reported
-    pool is compiled in pieces, the last first when ``from_end``, its narrower batches
-    when a run first reaches them (``run.compile_s`` counts all; see :class:`_Reported`)."""
+    pool is compiled in pieces, its narrower batches when a run first reaches them
+    (``run.compile_s`` counts all; see :class:`_Reported`)."""
     start = time.perf_counter()
     static = _static(agent, n_episodes, height, width, jobs.key.shape[0], **options)
     if report:
-        run = _Reported(static, jobs, from_end)
+        run = _Reported(static, jobs)
     else:
         compiled = _run_jit.lower(jobs, jnp.int32(0), **static).compile()
         run = lambda jobs, n_jobs: compiled(jobs, jnp.asarray(n_jobs, jnp.int32))

@@ -155,11 +155,9 @@ class _Program:
         return (self.points[0].signature, self.agent.capacities, self.cfg.episodes, rows,
                 self.options["lanes"], narrowest)
 
-    def compiled(self, rows: int, cache: dict, from_end: bool = False):
+    def compiled(self, rows: int, cache: dict):
         """The compiled pool for chunks of ``rows`` jobs, and the seconds spent compiling
-        it and the map generator (0 when already compiled); its pieces compiled the last
-        first when ``from_end`` (every second worker: two that start on one program
-        share its compiling)."""
+        it and the map generator (0 when already compiled)."""
         height, width = self.points[0].size
         env = self.points[0].env
         key = self.key(rows)
@@ -171,7 +169,7 @@ class _Program:
             jobs, self.agent, self.cfg.episodes, height, width,
             dynamic=self.points[0].signature[-1], generator=env["generator"],
             max_attempts=env["max_attempts"], report=True, lanes=self.options["lanes"],
-            narrowest=narrowest, from_end=from_end)
+            narrowest=narrowest)
         return cache[key], seconds + map_seconds
 
 
@@ -248,15 +246,14 @@ class _Task:
     path: str
 
 
-def _run_task(task: _Task, sink: Callable, cache: dict,
-              from_end: bool = False) -> tuple[dict, float]:
+def _run_task(task: _Task, sink: Callable, cache: dict) -> tuple[dict, float]:
     """Run one chunk and save it: returns what was saved and the seconds spent compiling."""
     cfg = configs.from_dict(task.raw)
     points = [p for p in cfg.points(task.kept) if p.group in task.groups]
     program = _programs(points, cfg, task.options)[task.program]
     chunks = program.chunks(task.alone)
     chunk = chunks[task.chunk]
-    run_chunk, seconds = program.compiled(len(chunks[0]), cache, from_end)
+    run_chunk, seconds = program.compiled(len(chunks[0]), cache)
     jobs, optimal, map_seconds = program.job_arrays(chunk, len(chunks[0]), cache)
     began, compiled_before = time.perf_counter(), run_chunk.compile_s
     with pool.reporting(sink):
@@ -287,19 +284,18 @@ def _start_worker(cpus, messages, settings: dict) -> None:
     """A worker process's start: pinned to one core before JAX starts its backend, so XLA
     splits no operation across threads (on a batch of small per-lane operations that costs
     more than it gains: a 128-lane step ran in 36 us on one core against 68 us on two), and
-    with XLA's small loops emitted as one kernel (:data:`pool.SMALL_LOOPS_FLAG`). Every
-    second worker compiles a pool's pieces the last first."""
-    position, cpu = cpus.get()
+    with XLA's small loops emitted as one kernel (:data:`pool.SMALL_LOOPS_FLAG`)."""
+    cpu = cpus.get()
     os.sched_setaffinity(0, {cpu})
     os.environ["XLA_FLAGS"] = pool.with_small_loops(os.environ.get("XLA_FLAGS", ""))
     for name, value in settings.items():
         jax.config.update(name, value)
-    _worker.update(messages=messages, cache={}, from_end=position % 2 == 1)
+    _worker.update(messages=messages, cache={})
 
 
 def _work(task: _Task) -> tuple[dict, float, int]:
     sink = lambda finished, steps: _worker["messages"].put((task.path, finished, steps))
-    saved, seconds = _run_task(task, sink, _worker["cache"], _worker["from_end"])
+    saved, seconds = _run_task(task, sink, _worker["cache"])
     return saved, seconds, os.getpid()
 
 
@@ -326,7 +322,7 @@ class Workers:
             cpus = sorted(os.sched_getaffinity(0))
             self.cpus, self.messages = context.Queue(), context.Queue()
             for i in range(count):
-                self.cpus.put((i, cpus[i % len(cpus)]))
+                self.cpus.put(cpus[i % len(cpus)])
             self.settings = settings = _jax_settings()
             if not settings["jax_compilation_cache_dir"]:
                 self.shared = tempfile.mkdtemp(prefix="gridjax-xla-")

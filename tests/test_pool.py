@@ -122,9 +122,11 @@ def test_small_loops_are_added_to_the_xla_flags_unless_backend_options_are_set()
     assert pool.with_small_loops(mine) == mine
 
 
-def test_a_reported_pool_goes_to_the_narrowest_width_that_holds_its_busy_lanes():
-    """One job (the other rows padding) on widths 16, 4, 1: the pool goes from 16 lanes to
-    1, and the 4-lane batch, never reached, is never compiled."""
+def test_a_reported_pool_goes_to_the_narrowest_width_that_holds_its_busy_lanes(monkeypatch):
+    """One job (the other rows padding) on widths 16, 4, 1, with narrower batches taken as
+    free to compile: the pool goes from 16 lanes to 1, and the 4-lane batch, never
+    reached, is never compiled."""
+    monkeypatch.setattr(pool, "NARROW_COMPILE_SHARE", 0.0)
     rows = jobs(16)
     run, seconds = pool.compile_pool(rows, AGENT, EPISODES, 8, 8, dynamic=False, lanes=16,
                                      narrowest=1, report=True)
@@ -137,6 +139,36 @@ def test_a_reported_pool_goes_to_the_narrowest_width_that_holds_its_busy_lanes()
                 if not isinstance(f, functools.partial)}
     assert compiled == {("segment", 0), ("segment", 2), ("result", 2)}
     assert run.compile_s > seconds
+
+
+def test_a_reported_pool_with_a_short_tail_stays_wide():
+    """Narrower batches as dear to compile as the widest, and a tail of a few short
+    trials: the pool never narrows, nor compiles a narrower batch."""
+    rows = jobs(16)
+    run, _ = pool.compile_pool(rows, AGENT, EPISODES, 8, 8, dynamic=False, lanes=16,
+                               narrowest=1, report=True)
+    run._narrow_compile_s = 10 * run.compile_s
+    result = run(rows, 5)
+    alone = pool.run_pool(take(rows, np.arange(5)), AGENT, EPISODES, 8, 8, dynamic=False)
+    np.testing.assert_array_equal(np.asarray(result.steps)[:5], np.asarray(alone.steps))
+    compiled = {piece for piece, f in run.pieces.items()
+                if not isinstance(f, functools.partial)}
+    assert compiled == {("segment", 0), ("result", 0)}
+
+
+def test_the_plan_of_widths_is_the_quickest_with_compiling():
+    """Hand-computed: a lane-step costs 1 µs, widths 32 and 8 below 128."""
+    plan = lambda remaining, compile_s: pool._plan(remaining, 128, (32, 8), 1e-6, compile_s)
+    # one long trial, two short: 128 lanes for 1000 steps take 0.128 s, 8 lanes 0.008 s
+    assert plan([1000, 10, 10], (0.01, 0.01)) == (8,)
+    assert plan([1000, 10, 10], (1.0, 1.0)) == ()
+    assert plan([1000, 10, 10], (0.0, 0.0)) == (8,)  # (32, 8) takes as long
+    # three trials of 100000 steps and 20 of 1000: 32 lanes until 8 are busy, then 8
+    # (0.032 + 0.792 s and two compiles), or 128 lanes until 8 are busy (0.128 + 0.792 s)
+    stuck = [100_000] * 3 + [1000] * 20
+    assert plan(stuck, (0.01, 0.01)) == (32, 8)
+    assert plan(stuck, (0.2, 0.2)) == (8,)
+    assert plan(stuck, (0.0, 10.0)) == (32,)
 
 
 def test_lane_widths():
