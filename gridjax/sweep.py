@@ -107,7 +107,6 @@ class _Program:
         self.agent_params = _stack([a.params for a in made])
         self.env_params = _stack([p.env_params() for p in points])
         self.jobs = [(i, trial) for i in range(len(points)) for trial in range(cfg.trials)]
-        self.root = jax.random.key(cfg.seed)
 
     def chunks(self, alone: bool) -> list[list[tuple[int, int]]]:
         """The jobs in chunks of at most ``options["chunk_jobs"]``, dealt out in turn (so
@@ -130,8 +129,9 @@ class _Program:
         group = np.array([p.group for p in self.points])[local]
         take = lambda tree, rows: jax.tree_util.tree_map(lambda x: x[rows], tree)
         env_params = take(self.env_params, local)
-        block = lambda start: (self.root, *take((index, group, trial, env_params),
-                                                slice(start, start + MAP_BATCH)))
+        root = jax.random.key(self.cfg.seed)
+        block = lambda start: (root, *take((index, group, trial, env_params),
+                                           slice(start, start + MAP_BATCH)))
         draw, seconds = _job_generator(block(0), self.points[0], cache)
         keys, sample, optimal = jax.tree_util.tree_map(
             lambda *x: np.concatenate(x)[:rows],
@@ -155,22 +155,21 @@ class _Program:
         return (self.points[0].signature, self.agent.capacities, self.cfg.episodes, rows,
                 self.options["lanes"], narrowest)
 
-    def compiled(self, rows: int, cache: dict):
-        """The compiled pool for chunks of ``rows`` jobs, and the seconds spent compiling
-        it and the map generator (0 when already compiled)."""
+    def compiled(self, jobs: pool.Jobs, cache: dict):
+        """The compiled pool for chunks of jobs shaped like ``jobs``, and the seconds spent
+        compiling it (0 when already compiled)."""
         height, width = self.points[0].size
         env = self.points[0].env
-        key = self.key(rows)
+        key = self.key(jobs.key.shape[0])
         narrowest = key[-1]
         if key in cache:
             return cache[key], 0.0
-        jobs, _, map_seconds = self.job_arrays(self.jobs[:1], rows, cache)
         cache[key], seconds = pool.compile_pool(
             jobs, self.agent, self.cfg.episodes, height, width,
             dynamic=self.points[0].signature[-1], generator=env["generator"],
             max_attempts=env["max_attempts"], report=True, lanes=self.options["lanes"],
             narrowest=narrowest)
-        return cache[key], seconds + map_seconds
+        return cache[key], seconds
 
 
 @functools.partial(jax.jit, static_argnames=("mode", "height", "width", "generator",
@@ -235,7 +234,8 @@ def _point_record(point: configs.Point) -> dict:
 
 @dataclasses.dataclass(frozen=True)
 class _Task:
-    """One chunk to run: enough to rebuild it in another process from the config."""
+    """One chunk to run: enough to rebuild it in another process from the config, and its
+    jobs, drawn (see :func:`_drawn`)."""
     raw: dict
     kept: dict
     groups: tuple  # the batch
@@ -244,6 +244,20 @@ class _Task:
     alone: bool    # the only program of its batch
     options: dict
     path: str
+    drawn: tuple = None  # (jobs, optimal distances)
+
+
+def _drawn(tasks, programs: list[_Program], cache: dict, seconds: dict):
+    """``tasks`` with their jobs (trial keys, first maps) drawn in this process, as each is
+    taken: the map generator compiles here, once (its seconds go to ``seconds`` under this
+    process), not in every worker; a map that could not be drawn stops the sweep before
+    its chunk runs."""
+    for task in tasks:
+        program = programs[task.program]
+        chunks = program.chunks(task.alone)
+        jobs, optimal, compiled = program.job_arrays(chunks[task.chunk], len(chunks[0]), cache)
+        seconds[os.getpid()] = seconds.get(os.getpid(), 0.0) + compiled
+        yield dataclasses.replace(task, drawn=(jobs, optimal))
 
 
 def _run_task(task: _Task, sink: Callable, cache: dict) -> tuple[dict, float]:
@@ -253,8 +267,8 @@ def _run_task(task: _Task, sink: Callable, cache: dict) -> tuple[dict, float]:
     program = _programs(points, cfg, task.options)[task.program]
     chunks = program.chunks(task.alone)
     chunk = chunks[task.chunk]
-    run_chunk, seconds = program.compiled(len(chunks[0]), cache)
-    jobs, optimal, map_seconds = program.job_arrays(chunk, len(chunks[0]), cache)
+    jobs, optimal = task.drawn
+    run_chunk, seconds = program.compiled(jobs, cache)
     began, compiled_before = time.perf_counter(), run_chunk.compile_s
     with pool.reporting(sink):
         result = jax.tree_util.tree_map(np.asarray, run_chunk(jobs, len(chunk)))
@@ -266,7 +280,7 @@ def _run_task(task: _Task, sink: Callable, cache: dict) -> tuple[dict, float]:
              "lane_steps": np.float64(result.lane_steps),
              "seconds": np.float64(time.perf_counter() - began - narrower_seconds)}
     results.save_arrays(Path(task.path), **saved)
-    return saved, seconds + map_seconds + narrower_seconds
+    return saved, seconds + narrower_seconds
 
 
 _JAX_SETTINGS = ("jax_enable_x64", "jax_compilation_cache_dir",
@@ -331,6 +345,8 @@ class Workers:
             self.executor = concurrent.futures.ProcessPoolExecutor(
                 count, mp_context=context, initializer=_start_worker,
                 initargs=(self.cpus, self.messages, settings))
+            for _ in range(count):  # workers start now, while the first jobs are drawn
+                self.executor.submit(os.getpid)
 
     def __enter__(self) -> Workers:
         return self
@@ -422,7 +438,8 @@ def run(cfg: configs.Config, out=None, *, on_progress: Callable | None = None,
                         raise ValueError(f"results: {path} belongs to another sweep; "
                                          f"remove {out} or choose another --out")
                     chunk_results.append(saved)
-            for task, saved, seconds, worker in runner.run(_dealt(tasks, keys), report):
+            dealt = _drawn(_dealt(tasks, keys), programs, runner.cache, compile_by_worker)
+            for task, saved, seconds, worker in runner.run(dealt, report):
                 running.pop(task.path, None)
                 chunk_results.append(saved)
                 compile_by_worker[worker] = compile_by_worker.get(worker, 0.0) + seconds
