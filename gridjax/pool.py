@@ -3,8 +3,9 @@ trials of one agent kind and map size, whatever their parameters.
 
 Each lane runs one trial at a time; a lane whose trial ends hands its steps to the results
 and takes the next job of the pool, those expected to last longest first. When no jobs are
-left and few lanes are busy, the busy ones are gathered into a narrower batch, so the tail
-of long trials does not hold idle lanes. Episode and trial starts, the rare work, run only
+left and few lanes are busy, the busy ones may be gathered into a narrower batch, so the
+tail of long trials does not hold idle lanes (a pool run in segments does so where that
+finishes sooner, its compile included). Episode and trial starts, the rare work, run only
 for the few lanes that need them. A trial's result depends only on its job (key, map,
 parameters), never on the lane that ran it, the lane count or the pool's size.
 """
@@ -578,11 +579,12 @@ NARROWING = 4
 def lane_widths(lanes: int, n_rows: int, narrowest: int | None = None) -> tuple:
     """The batch widths a pool may run at: ``lanes`` (at most one per job), then, if
     ``narrowest`` is smaller, ``narrowest`` times powers of :data:`NARROWING` below it,
-    widest first, for the tail. A batch runs until its busy lanes fit a narrower width.
-    Trials stuck for all their episodes (1.5 M steps each) are often tens in a chunk,
-    and each steps as often as its batch does: Table 6.1's γ = 0.1 row, chunks of 100
-    jobs with 27 stuck trials on one core: 10.3 s at widths 100, 25, 8; 4.7 s at 100, 50,
-    8. Each width is a loop to compile (1-1.4 s for Q(λ) on 32×32)."""
+    widest first, for the tail: a batch may go on at a narrower width once its busy lanes
+    fit it (when, see :class:`_Reported`). Trials stuck for all their episodes (1.5 M
+    steps each) are often tens in a chunk, and each steps as often as its batch does:
+    Table 6.1's γ = 0.1 row, chunks of 100 jobs with 27 stuck trials on one core: 10.3 s
+    at widths 100, 25, 8; 4.7 s at 100, 50, 8. Each width is a loop to compile (1-1.4 s
+    for Q(λ) on 32×32)."""
     widths = [max(1, min(lanes, n_rows))]
     narrowest = widths[0] if narrowest is None else max(1, min(narrowest, widths[0]))
     tail = narrowest
