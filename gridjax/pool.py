@@ -469,8 +469,8 @@ class _Reported:
     ``jobs`` (or the first jobs run). When no jobs are left, the busy lanes may go on,
     gathered on the host, at a narrower width that holds them, compiled when first
     reached: after each segment, the pool takes the widths that finish soonest
-    (:func:`_plan`), from what each busy lane's trial has left (its steps per episode
-    so far, times the episodes left), the seconds a lane-step took in the last segment
+    (:func:`_plan`), from what each busy lane's trial has left (see :meth:`_remaining`),
+    the seconds a lane-step took in the last segment
     and the seconds a width not compiled would take to compile. A short tail then stays
     wide, and a long one (trials stuck for all their episodes) narrows. ``compile_s``
     counts every compile's seconds."""
