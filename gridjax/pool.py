@@ -511,14 +511,14 @@ class _Reported:
                 else (pool, jnp.float32(0)))
         return f.func.lower(*args, **f.keywords)
 
-    def _compiled(self, index: int) -> bool:
-        return not isinstance(self.pieces["segment", index], functools.partial)
+    def _compiled(self, piece: tuple) -> bool:
+        return not isinstance(self.pieces[piece], functools.partial)
 
     def _piece(self, name: str, index: int):
         """A segment or the result at ``widths[index]``, compiled now if it has not been
         (a segment's seconds become the estimate for the next width)."""
         piece = (name, index)
-        if isinstance(self.pieces[piece], functools.partial):
+        if not self._compiled(piece):
             started = time.perf_counter()
             self.pieces[piece] = self._lower(piece).compile()
             seconds = time.perf_counter() - started
@@ -563,7 +563,7 @@ class _Reported:
             candidates = range(index + 1, len(self.widths))
             plan = _plan(self._remaining(pool, busy), self.widths[index],
                          tuple(self.widths[i] for i in candidates), lane_step_s,
-                         tuple(0.0 if self._compiled(i) else self._narrow_compile_s
+                         tuple(0.0 if self._compiled(("segment", i)) else self._narrow_compile_s
                                for i in candidates))
             holding = [width for width in plan if width >= busy.sum()]
             if holding:

@@ -299,8 +299,7 @@ def _start_worker(cpus, messages, settings: dict) -> None:
     splits no operation across threads (on a batch of small per-lane operations that costs
     more than it gains: a 128-lane step ran in 36 us on one core against 68 us on two), and
     with XLA's small loops emitted as one kernel (:data:`pool.SMALL_LOOPS_FLAG`)."""
-    cpu = cpus.get()
-    os.sched_setaffinity(0, {cpu})
+    os.sched_setaffinity(0, {cpus.get()})
     os.environ["XLA_FLAGS"] = pool.with_small_loops(os.environ.get("XLA_FLAGS", ""))
     for name, value in settings.items():
         jax.config.update(name, value)
