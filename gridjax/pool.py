@@ -164,9 +164,10 @@ def _put(tree, index, values, taken=None):
 
 class _Program:
     def __init__(self, agent: Agent, n_episodes: int, height: int, width: int, dynamic: bool,
-                 generator: str, max_attempts: int, keep_final: bool, pooled: bool):
+                 generator: str, max_attempts: int, keep_final: bool, pooled: bool,
+                 hands_out: bool):
         self.trial = Trial(agent, n_episodes, height, width, dynamic, generator, max_attempts)
-        self.keep_final, self.pooled = keep_final, pooled
+        self.keep_final, self.pooled, self.hands_out = keep_final, pooled, hands_out
 
     def start(self, jobs: Jobs, job, active) -> Lane:
         """Lanes begun for ``job`` (int32[k]); those not ``active`` idle."""
@@ -279,12 +280,12 @@ class _Program:
         return (pool.job >= 0) & jax.vmap(self.trial.running)(pool.lanes)
 
     def begin(self, jobs: Jobs, n_jobs, lanes: int) -> _Pool:
-        """A pool of ``lanes`` lanes. A pooled one starts with every lane free, and its
-        first iterations hand out the first jobs in ``order`` (so its start holds no trial
-        start to compile); otherwise each lane is begun on one of them."""
+        """A pool of ``lanes`` lanes. One that hands out jobs starts with every lane free,
+        and its first iterations hand out the first jobs in ``order`` (so its start holds
+        no trial start to compile); otherwise each lane is begun on one of them."""
         n_rows = jobs.key.shape[0]
         order = _order(jobs.priority, n_jobs, n_rows)
-        if self.pooled:
+        if self.hands_out:
             job = jnp.full(lanes, -1, jnp.int32)
             shapes = jax.eval_shape(self.start, jobs, job, job >= 0)
             row = _take(jobs, jnp.zeros(lanes, jnp.int32))  # parameters that pass their checks
@@ -313,14 +314,16 @@ class _Program:
     def run_width(self, pool: _Pool, jobs: Jobs, n_jobs, widths: tuple, index: int,
                   narrower, iterations=None) -> _Pool:
         """Iterations at ``widths[index]`` while :meth:`going` (towards ``narrower``
-        lanes), at most ``iterations``. A narrower batch starts when no jobs are left: its
-        loop holds no trial starts."""
+        lanes), at most ``iterations``. A narrower batch starts when no jobs are left, and a
+        pool of no more jobs than lanes starts them all in :meth:`begin`: their loops hold
+        no trial starts."""
         going = lambda p: self.going(p, n_jobs, narrower)
         if iterations is not None:
             end = pool.clock + iterations * STEPS_PER_ITERATION
             going = lambda p, go=going: go(p) & (p.clock < end)
         return jax.lax.while_loop(
-            going, lambda p: self.advance(p, jobs, n_jobs, hand_out=index == 0), pool)
+            going, lambda p: self.advance(p, jobs, n_jobs,
+                                          hand_out=self.hands_out and index == 0), pool)
 
     def narrow(self, pool: _Pool, narrower: int) -> _Pool:
         """The busy lanes gathered into a batch of ``narrower`` lanes."""
@@ -362,10 +365,12 @@ def _order(priority, n_jobs, n_rows: int) -> jax.Array:
 def _program(n_rows: int, agent_kind: Agent, n_episodes: int, height: int, width: int,
              dynamic: bool, generator: str, max_attempts: int, widths: tuple,
              keep_final: bool) -> _Program:
-    # With one lane per row and one width no lane takes a second job: the loop then holds
-    # no trial starts, and compiles faster.
+    # With a lane per row no lane takes a second job: the loops then hold no trial starts
+    # (Table 6.1's 100-job chunks: the widest batch compiles in 2.2 against 5.3 s, the
+    # start, which then begins every lane, in 1.8 against 0.3 s); with one width, no trial
+    # is handed in before the end either.
     return _Program(agent_kind, n_episodes, height, width, dynamic, generator, max_attempts,
-                    keep_final, pooled=widths != (n_rows,))
+                    keep_final, pooled=widths != (n_rows,), hands_out=widths[0] < n_rows)
 
 
 def _run(jobs: Jobs, n_jobs, **static) -> PoolResult:
@@ -559,6 +564,9 @@ class _Reported:
             if not busy.any():
                 return self._piece("result", index)(pool, jnp.float32(lane_steps))
             if int(pool.next_job) < int(n_jobs):
+                continue
+            if not lane_step_s:  # a pool begun on its jobs, at most narrower busy: time one
+                narrower = 0
                 continue
             candidates = range(index + 1, len(self.widths))
             plan = _plan(self._remaining(pool, busy), self.widths[index],

@@ -123,14 +123,14 @@ def test_small_loops_are_added_to_the_xla_flags_unless_backend_options_are_set()
 
 
 def test_a_reported_pool_goes_to_the_narrowest_width_that_holds_its_busy_lanes(monkeypatch):
-    """One job (the other rows padding) on widths 16, 4, 1, with narrower batches taken as
-    free to compile: the pool goes from 16 lanes to 1, and the 4-lane batch, never
+    """One job (the other rows padding) on widths 8, 4, 1, with narrower batches taken as
+    free to compile: the pool goes from 8 lanes to 1, and the 4-lane batch, never
     reached, is never compiled."""
     monkeypatch.setattr(pool, "NARROW_COMPILE_SHARE", 0.0)
     rows = jobs(16)
-    run, seconds = pool.compile_pool(rows, AGENT, EPISODES, 8, 8, dynamic=False, lanes=16,
+    run, seconds = pool.compile_pool(rows, AGENT, EPISODES, 8, 8, dynamic=False, lanes=8,
                                      narrowest=1, report=True)
-    assert run.widths == (16, 4, 1) and 0 < run.compile_s <= seconds
+    assert run.widths == (8, 4, 1) and 0 < run.compile_s <= seconds
     result = run(rows, 1)
     alone = pool.run_pool(take(rows, np.array([0])), AGENT, EPISODES, 8, 8, dynamic=False)
     np.testing.assert_array_equal(np.asarray(result.steps)[:1], np.asarray(alone.steps))
@@ -143,7 +143,8 @@ def test_a_reported_pool_goes_to_the_narrowest_width_that_holds_its_busy_lanes(m
 
 def test_a_reported_pool_with_a_short_tail_stays_wide():
     """Narrower batches as dear to compile as the widest, and a tail of a few short
-    trials: the pool never narrows, nor compiles a narrower batch."""
+    trials (16 jobs on 16 lanes: every lane begun on its job): the pool never narrows, nor
+    compiles a narrower batch."""
     rows = jobs(16)
     run, _ = pool.compile_pool(rows, AGENT, EPISODES, 8, 8, dynamic=False, lanes=16,
                                narrowest=1, report=True)
@@ -151,6 +152,9 @@ def test_a_reported_pool_with_a_short_tail_stays_wide():
     result = run(rows, 5)
     alone = pool.run_pool(take(rows, np.arange(5)), AGENT, EPISODES, 8, 8, dynamic=False)
     np.testing.assert_array_equal(np.asarray(result.steps)[:5], np.asarray(alone.steps))
+    # begun on its one job, fewer busy lanes than the next width: timed at 16 lanes first
+    one = run(rows, 1)
+    np.testing.assert_array_equal(np.asarray(one.steps)[0], np.asarray(alone.steps)[0])
     compiled = {piece for piece, f in run.pieces.items()
                 if not isinstance(f, functools.partial)}
     assert compiled == {("segment", 0), ("result", 0)}
