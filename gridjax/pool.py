@@ -50,6 +50,13 @@ optimisation level 1 (unless ``XLA_FLAGS`` sets one) compiles faster again and r
 slower than the default (W1's pool on one core: 8.8 → 6.4 s, 2.06 → 2.36 M
 agent-steps/s)."""
 
+ONCE_OPTIONS = COMPILER_OPTIONS | (
+    {} if "xla_backend_optimization_level" in os.environ.get("XLA_FLAGS", "")
+    else {"xla_backend_optimization_level": 0})
+"""XLA options for the pieces of a pool that run once (its start, which begins every lane,
+and its result): LLVM's optimisation level 0 compiles Table 6.1's 128-lane start in
+0.6-1.1 s against 2.1-3.1 s, and it then runs in 7-12 ms against 2-9 ms."""
+
 SMALL_LOOPS_FLAG = ("--xla_backend_extra_options="
                     "xla_cpu_small_while_loop_byte_threshold=1000000000000")
 """The ``XLA_FLAGS`` entry that lets XLA's CPU compiler emit a loop as one kernel (its small
@@ -117,10 +124,11 @@ def restart_slots(lanes: int, height: int, width: int) -> int:
     return min(lanes, 4 + 3 * STEPS_PER_ITERATION * lanes // (height + width))
 
 
-def trial_slots(lanes: int) -> int:
-    """Lanes that may finish a trial and take a new job in one iteration (a trial lasts
-    thousands of steps)."""
-    return min(lanes, 1 + lanes // 64)
+TRIAL_SLOTS = 1
+"""Lanes that may hand in a trial and take a new job in one iteration: one, as a trial
+lasts thousands of steps and every lane is begun on a job (each slot is a trial start and
+a scatter of every leaf of a lane for the loop to compile: Table 6.1's 88-slot widest
+batch 5.3 s with 3 slots, 3.7 s with 1)."""
 
 
 _progress_sink: list[Callable] = []
@@ -220,20 +228,15 @@ class _Program:
             pool = pool._replace(final=_put(pool.final, target, (lanes.agent, lanes.env)))
         return pool
 
-    def _due(self, pool: _Pool, n_jobs, hand_out: bool):
-        """The lanes whose trial ended, and, when ``hand_out`` (static) and jobs are left,
-        the free ones."""
-        due = (pool.job >= 0) & ~jax.vmap(self.trial.running)(pool.lanes)
-        if hand_out:
-            due |= (pool.job < 0) & (pool.next_job < n_jobs)
-        return due
+    def _due(self, pool: _Pool):
+        """The lanes whose trial ended (and is not handed in)."""
+        return (pool.job >= 0) & ~jax.vmap(self.trial.running)(pool.lanes)
 
     def _finish_trials(self, pool: _Pool, jobs: Jobs, n_jobs, hand_out: bool) -> _Pool:
-        """Hand in the lanes whose trial ended, and give them, and free lanes, the next
-        jobs unless not ``hand_out`` (static: none are left)."""
+        """Hand in the lanes whose trial ended, and give them the next jobs unless not
+        ``hand_out`` (static: none are left)."""
         width = pool.job.shape[0]
-        (chosen,) = jnp.nonzero(self._due(pool, n_jobs, hand_out), size=trial_slots(width),
-                                fill_value=width)
+        (chosen,) = jnp.nonzero(self._due(pool), size=TRIAL_SLOTS, fill_value=width)
         valid = chosen < width
         pool = self._hand_in(pool, chosen)
         if not hand_out:
@@ -263,7 +266,7 @@ class _Program:
         pool = jax.lax.cond(pool.lanes.waiting.any(), self._restart_episodes, lambda p: p,
                             pool)
         if self.pooled:
-            pool = jax.lax.cond(self._due(pool, n_jobs, hand_out).any(),
+            pool = jax.lax.cond(self._due(pool).any(),
                                 lambda p: self._finish_trials(p, jobs, n_jobs, hand_out),
                                 lambda p: p, pool)
         return pool
@@ -280,24 +283,12 @@ class _Program:
         return (pool.job >= 0) & jax.vmap(self.trial.running)(pool.lanes)
 
     def begin(self, jobs: Jobs, n_jobs, lanes: int) -> _Pool:
-        """A pool of ``lanes`` lanes. One that hands out jobs starts with every lane free,
-        and its first iterations hand out the first jobs in ``order`` (so its start holds
-        no trial start to compile); otherwise each lane is begun on one of them."""
+        """A pool of ``lanes`` lanes, each begun on one of the first jobs in ``order``."""
         n_rows = jobs.key.shape[0]
         order = _order(jobs.priority, n_jobs, n_rows)
-        if self.hands_out:
-            job = jnp.full(lanes, -1, jnp.int32)
-            shapes = jax.eval_shape(self.start, jobs, job, job >= 0)
-            row = _take(jobs, jnp.zeros(lanes, jnp.int32))  # parameters that pass their checks
-            first = self._idle_unless(jax.tree_util.tree_map(
-                lambda s: jnp.zeros(s.shape, s.dtype),
-                shapes._replace(agent_params=None, env_params=None)), False)._replace(
-                    agent_params=row.agent_params, env_params=row.env_params)
-            handed_out = jnp.int32(0)
-        else:
-            job = jnp.where(jnp.arange(lanes) < n_jobs, order[:lanes], -1)
-            first = self.start(jobs, job, job >= 0)
-            handed_out = jnp.minimum(n_jobs, lanes)
+        job = jnp.where(jnp.arange(lanes) < n_jobs, order[:lanes], -1)
+        first = self.start(jobs, job, job >= 0)
+        handed_out = jnp.minimum(n_jobs, lanes)
         final = None
         if self.keep_final:
             final = jax.tree_util.tree_map(
@@ -315,8 +306,8 @@ class _Program:
                   narrower, iterations=None) -> _Pool:
         """Iterations at ``widths[index]`` while :meth:`going` (towards ``narrower``
         lanes), at most ``iterations``. A narrower batch starts when no jobs are left, and a
-        pool of no more jobs than lanes starts them all in :meth:`begin`: their loops hold
-        no trial starts."""
+        pool of no more jobs than lanes has begun them all: their loops hold no trial
+        starts."""
         going = lambda p: self.going(p, n_jobs, narrower)
         if iterations is not None:
             end = pool.clock + iterations * STEPS_PER_ITERATION
@@ -366,9 +357,8 @@ def _program(n_rows: int, agent_kind: Agent, n_episodes: int, height: int, width
              dynamic: bool, generator: str, max_attempts: int, widths: tuple,
              keep_final: bool) -> _Program:
     # With a lane per row no lane takes a second job: the loops then hold no trial starts
-    # (Table 6.1's 100-job chunks: the widest batch compiles in 2.2 against 5.3 s, the
-    # start, which then begins every lane, in 1.8 against 0.3 s); with one width, no trial
-    # is handed in before the end either.
+    # (Table 6.1's 100-job chunks: the widest batch compiles in 2.2 against 5.3 s); with
+    # one width, no trial is handed in before the end either.
     return _Program(agent_kind, n_episodes, height, width, dynamic, generator, max_attempts,
                     keep_final, pooled=widths != (n_rows,), hands_out=widths[0] < n_rows)
 
@@ -398,14 +388,14 @@ def _result(pool: _Pool, lane_steps, **static) -> PoolResult:
 
 _STATIC = ("agent_kind", "n_episodes", "height", "width", "dynamic", "generator",
            "max_attempts", "widths", "keep_final")
-_jit = lambda f, *static, donate=(): jax.jit(
-    f, static_argnames=_STATIC + static, donate_argnames=donate,
-    compiler_options=COMPILER_OPTIONS)
+_jit = lambda f, *static, donate=(), options=COMPILER_OPTIONS: jax.jit(
+    f, static_argnames=_STATIC + static, donate_argnames=donate, compiler_options=options)
 _run_jit = _jit(_run)
 _run_nested = jax.jit(_run, static_argnames=_STATIC)
 """The pool as called at the top level (compiled with :data:`COMPILER_OPTIONS`), and
 inside another function's ``jit`` (whose options it takes)."""
-_PIECES = (_jit(_begin), _jit(_segment, "index", donate="pool"), _jit(_result))
+_PIECES = (_jit(_begin, options=ONCE_OPTIONS), _jit(_segment, "index", donate="pool"),
+           _jit(_result, options=ONCE_OPTIONS))
 """A pool run from the host in pieces (:class:`_Reported`)."""
 
 

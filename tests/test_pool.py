@@ -124,9 +124,10 @@ def test_small_loops_are_added_to_the_xla_flags_unless_backend_options_are_set()
 
 def test_a_reported_pool_goes_to_the_narrowest_width_that_holds_its_busy_lanes(monkeypatch):
     """One job (the other rows padding) on widths 8, 4, 1, with narrower batches taken as
-    free to compile: the pool goes from 8 lanes to 1, and the 4-lane batch, never
-    reached, is never compiled."""
+    free to compile: the pool, once a short first segment is timed, goes from 8 lanes to
+    1, and the 4-lane batch, never reached, is never compiled."""
     monkeypatch.setattr(pool, "NARROW_COMPILE_SHARE", 0.0)
+    monkeypatch.setattr(pool, "REPORT_EVERY", 4)  # segments of 16 steps: the job outlasts one
     rows = jobs(16)
     run, seconds = pool.compile_pool(rows, AGENT, EPISODES, 8, 8, dynamic=False, lanes=8,
                                      narrowest=1, report=True)
