@@ -51,8 +51,8 @@ slower than the default (W1's pool on one core: 8.8 → 6.4 s, 2.06 → 2.36 M
 agent-steps/s)."""
 
 ONCE_OPTIONS = COMPILER_OPTIONS | (
-    {} if "xla_backend_optimization_level" in os.environ.get("XLA_FLAGS", "")
-    else {"xla_backend_optimization_level": 0})
+    {"xla_backend_optimization_level": 0} if "xla_backend_optimization_level" in
+    COMPILER_OPTIONS else {})
 """XLA options for the pieces of a pool that run once (its start, which begins every lane,
 and its result): LLVM's optimisation level 0 compiles Table 6.1's 128-lane start in
 0.6-1.1 s against 2.1-3.1 s, and it then runs in 7-12 ms against 2-9 ms."""
