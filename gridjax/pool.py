@@ -125,10 +125,25 @@ def restart_slots(lanes: int, height: int, width: int) -> int:
 
 
 TRIAL_SLOTS = 1
-"""Lanes that may hand in a trial and take a new job in one iteration: one, as a trial
-lasts thousands of steps and every lane is begun on a job (each slot is a trial start and
-a scatter of every leaf of a lane for the loop to compile: Table 6.1's 88-slot widest
-batch 5.3 s with 3 slots, 3.7 s with 1)."""
+"""Lanes that may hand in a trial in one iteration (and, in a pool run as one program, take
+a new job): one, as a trial lasts thousands of steps (each slot of a trial start is a
+scatter of every leaf of a lane for the loop to compile: Table 6.1's 88-slot widest batch
+5.3 s with 3 slots, 3.7 s with 1)."""
+
+HAND_OUT_SHARE = 16
+"""A pool run in segments (:class:`_Reported`) hands out jobs between them, not in its
+loop: its widest batch stops once one lane in ``HAND_OUT_SHARE`` is free (or as many as
+jobs are left), and those lanes take their jobs in a piece of their own, compiled at LLVM
+level 0. The widest batch then compiles like a narrower one: Table 6.1's 88-slot chunks of
+500 jobs on 128 lanes, start and widest batch 4.9-5.4 → 3.7-4.0 s on one core, run as
+fast (2.5 % more lane-steps, as lanes wait for a hand-out; 48 hand-outs of 1.6 ms). One
+lane in 8, 16 or 32: the same within noise."""
+
+
+def hand_out_slots(lanes: int) -> int:
+    """Free lanes a pool of ``lanes`` lanes hands jobs to at once (see
+    :data:`HAND_OUT_SHARE`)."""
+    return max(1, lanes // HAND_OUT_SHARE)
 
 
 _progress_sink: list[Callable] = []
@@ -234,21 +249,32 @@ class _Program:
 
     def _finish_trials(self, pool: _Pool, jobs: Jobs, n_jobs, hand_out: bool) -> _Pool:
         """Hand in the lanes whose trial ended, and give them the next jobs unless not
-        ``hand_out`` (static: none are left)."""
+        ``hand_out`` (static)."""
         width = pool.job.shape[0]
         (chosen,) = jnp.nonzero(self._due(pool), size=TRIAL_SLOTS, fill_value=width)
-        valid = chosen < width
         pool = self._hand_in(pool, chosen)
-        if not hand_out:
-            return pool._replace(job=pool.job.at[chosen].set(-1, mode="drop"))
+        pool = pool._replace(job=pool.job.at[chosen].set(-1, mode="drop"))
+        return self._give_jobs(pool, chosen, jobs, n_jobs) if hand_out else pool
+
+    def _give_jobs(self, pool: _Pool, chosen, jobs: Jobs, n_jobs) -> _Pool:
+        """The lanes ``chosen`` (free; out of range: none) begun on the next jobs, as many
+        as are left."""
+        width = pool.job.shape[0]
+        valid = chosen < width
         rank = pool.next_job + jnp.cumsum(valid, dtype=jnp.int32) - 1
         gets_job = valid & (rank < n_jobs)
         new_job = pool.order[jnp.minimum(rank, pool.order.shape[0] - 1)]
-        new_lanes = self.start(jobs, new_job, gets_job)
+        target = jnp.where(gets_job, chosen, width)
         return pool._replace(
-            lanes=_put(pool.lanes, chosen, new_lanes), job=pool.job.at[chosen].set(
-                jnp.where(gets_job, new_job, -1), mode="drop"),
-            next_job=jnp.minimum(pool.next_job + valid.sum(dtype=jnp.int32), n_jobs))
+            lanes=_put(pool.lanes, target, self.start(jobs, new_job, gets_job)),
+            job=pool.job.at[target].set(new_job, mode="drop"),
+            next_job=pool.next_job + gets_job.sum(dtype=jnp.int32))
+
+    def hand_out(self, pool: _Pool, jobs: Jobs, n_jobs) -> _Pool:
+        """The next jobs given to up to :func:`hand_out_slots` free lanes."""
+        width = pool.job.shape[0]
+        (chosen,) = jnp.nonzero(pool.job < 0, size=hand_out_slots(width), fill_value=width)
+        return self._give_jobs(pool, chosen, jobs, n_jobs)
 
     def advance(self, pool: _Pool, jobs: Jobs, n_jobs, hand_out: bool) -> _Pool:
         """:data:`STEPS_PER_ITERATION` steps of every lane, then the episode starts and trial
@@ -297,24 +323,33 @@ class _Program:
                      jnp.zeros((n_rows, self.trial.n_episodes), jnp.int32), final,
                      jnp.uint32(0), jnp.int32(0))
 
-    def going(self, pool: _Pool, n_jobs, narrower: int):
+    def going(self, pool: _Pool, n_jobs, narrower: int, stops_for_jobs: bool = False):
         """Whether a batch goes on: jobs are left, or more lanes are busy than
-        ``narrower`` (the next width; 0: none)."""
-        return (pool.next_job < n_jobs) | (self.busy(pool).sum() > narrower)
+        ``narrower`` (the next width; 0: none). With ``stops_for_jobs`` (static: jobs
+        are handed out between segments), while jobs are left only until enough lanes
+        are free to take them (:func:`hand_out_slots`, at most the jobs left)."""
+        left = n_jobs - pool.next_job
+        if stops_for_jobs:
+            free = (pool.job < 0).sum(dtype=jnp.int32)
+            slots = jnp.minimum(hand_out_slots(pool.job.shape[0]), left)
+            return jnp.where(left > 0, free < slots, self.busy(pool).sum() > narrower)
+        return (left > 0) | (self.busy(pool).sum() > narrower)
 
     def run_width(self, pool: _Pool, jobs: Jobs, n_jobs, widths: tuple, index: int,
-                  narrower, iterations=None) -> _Pool:
+                  narrower, iterations=None, between: bool = False) -> _Pool:
         """Iterations at ``widths[index]`` while :meth:`going` (towards ``narrower``
         lanes), at most ``iterations``. A narrower batch starts when no jobs are left, and a
         pool of no more jobs than lanes has begun them all: their loops hold no trial
-        starts."""
-        going = lambda p: self.going(p, n_jobs, narrower)
+        starts; nor does the widest batch's with ``between`` (static: jobs are handed out
+        between segments), which stops for :meth:`hand_out` instead."""
+        hand_out = self.hands_out and index == 0
+        going = lambda p: self.going(p, n_jobs, narrower, stops_for_jobs=hand_out and between)
         if iterations is not None:
             end = pool.clock + iterations * STEPS_PER_ITERATION
             going = lambda p, go=going: go(p) & (p.clock < end)
         return jax.lax.while_loop(
             going, lambda p: self.advance(p, jobs, n_jobs,
-                                          hand_out=self.hands_out and index == 0), pool)
+                                          hand_out=hand_out and not between), pool)
 
     def narrow(self, pool: _Pool, narrower: int) -> _Pool:
         """The busy lanes gathered into a batch of ``narrower`` lanes."""
@@ -378,8 +413,13 @@ def _segment(pool: _Pool, jobs: Jobs, n_jobs, narrower, index: int, **static):
     program = _program(jobs.key.shape[0], **static)
     widths = static["widths"]
     iterations = REPORT_EVERY * max(1, widths[0] // widths[index])
-    pool = program.run_width(pool, jobs, n_jobs, widths, index, narrower, iterations)
+    pool = program.run_width(pool, jobs, n_jobs, widths, index, narrower, iterations,
+                             between=True)
     return pool, program.done(pool), program.busy(pool)
+
+
+def _hand_out(pool: _Pool, jobs: Jobs, n_jobs, **static) -> _Pool:
+    return _program(jobs.key.shape[0], **static).hand_out(pool, jobs, n_jobs)
 
 
 def _result(pool: _Pool, lane_steps, **static) -> PoolResult:
@@ -395,6 +435,7 @@ _run_nested = jax.jit(_run, static_argnames=_STATIC)
 """The pool as called at the top level (compiled with :data:`COMPILER_OPTIONS`), and
 inside another function's ``jit`` (whose options it takes)."""
 _PIECES = (_jit(_begin, options=ONCE_OPTIONS), _jit(_segment, "index", donate="pool"),
+           _jit(_hand_out, donate="pool", options=ONCE_OPTIONS),
            _jit(_result, options=ONCE_OPTIONS))
 """A pool run from the host in pieces (:class:`_Reported`)."""
 
@@ -420,9 +461,10 @@ def _narrow_on_host(pool: _Pool, narrower: int, n_episodes: int) -> _Pool:
     return pool._replace(lanes=lanes, job=np.where(live, job[keep], -1).astype(job.dtype))
 
 
-NARROW_COMPILE_SHARE = 0.4
-"""A narrower batch's compile, as a share of the pool's start and widest batch (which
-hands out jobs): for Q(λ) on 32×32, 1.2 s against 3.1-3.3 s, lowering included."""
+NARROW_COMPILE_SHARE = 0.45
+"""A narrower batch's compile, as a share of the pool's start, widest batch and hand-out:
+for Q(λ) on 32×32 with 88 slots, 1.9-2.0 s against 4.0-4.2 s on one core, lowering
+included."""
 
 
 RECENT_EPISODES = 5
@@ -460,8 +502,10 @@ class _Reported:
     them as one kernel (:data:`SMALL_LOOPS_FLAG`) and JAX may keep them in its persistent
     compilation cache (sweep workers share what each compiled).
 
-    The pool's start and widest batch are compiled ahead of time, for jobs shaped like
-    ``jobs`` (or the first jobs run). When no jobs are left, the busy lanes may go on,
+    The pool's start, widest batch and hand-out (when it has more jobs than lanes) are
+    compiled ahead of time, for jobs shaped like ``jobs`` (or the first jobs run). While
+    jobs are left, free lanes take them between segments (:data:`HAND_OUT_SHARE`). When
+    no jobs are left, the busy lanes may go on,
     gathered on the host, at a narrower width that holds them, compiled when first
     reached: after each segment, the pool takes the widths that finish soonest
     (:func:`_plan`), from what each busy lane's trial has left (see :meth:`_remaining`),
@@ -472,8 +516,8 @@ class _Reported:
 
     def __init__(self, static: dict, jobs: Jobs = None):
         self.widths, self.n_episodes = static["widths"], static["n_episodes"]
-        begin, segment, result = (functools.partial(f, **static) for f in _PIECES)
-        self.begin = begin
+        begin, segment, hand_out, result = (functools.partial(f, **static) for f in _PIECES)
+        self.begin, self.hand_out = begin, hand_out
         self.pieces = {piece: f for i in range(len(self.widths)) for piece, f in (
             (("segment", i), functools.partial(segment, index=i)), (("result", i), result))}
         self.compile_s, self._lowering, self._narrow_compile_s = 0.0, None, 0.0
@@ -481,12 +525,15 @@ class _Reported:
             self._compile(jobs)
 
     def _compile(self, jobs: Jobs) -> None:
-        """The start and the widest batch, compiled."""
+        """The start, the widest batch and the hand-out, compiled."""
         started = time.perf_counter()
         begin = self.begin.func.lower(jobs, jnp.int32(0), **self.begin.keywords)
         self._lowering = (begin.out_info, jobs)
         self.begin = begin.compile()
         self.pieces["segment", 0] = self._lower(("segment", 0)).compile()
+        if self.widths[0] < jobs.key.shape[0]:
+            self.hand_out = self.hand_out.func.lower(
+                begin.out_info, jobs, jnp.int32(0), **self.hand_out.keywords).compile()
         seconds = time.perf_counter() - started
         self.compile_s += seconds
         self._narrow_compile_s = NARROW_COMPILE_SHARE * seconds
@@ -554,6 +601,8 @@ class _Reported:
             if not busy.any():
                 return self._piece("result", index)(pool, jnp.float32(lane_steps))
             if int(pool.next_job) < int(n_jobs):
+                if not busy.all():
+                    pool = self.hand_out(pool, jobs, n_jobs)
                 continue
             if not lane_step_s:  # a pool begun on its jobs, at most narrower busy: time one
                 narrower = 0

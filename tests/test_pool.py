@@ -161,6 +161,24 @@ def test_a_reported_pool_with_a_short_tail_stays_wide():
     assert compiled == {("segment", 0), ("result", 0)}
 
 
+def test_a_reported_pool_hands_out_jobs_between_its_segments():
+    """20 jobs on 16 lanes (a hand-out for each lane freed: 16 // HAND_OUT_SHARE = 1): the
+    widest batch stops as a lane's trial ends, the hand-out gives it the next job, and every
+    trial's steps are those of the pool run as one program, which hands out in its loop."""
+    assert pool.hand_out_slots(16) == 1
+    rows = jobs(20)
+    run, _ = pool.compile_pool(rows, AGENT, EPISODES, 8, 8, dynamic=False, lanes=16,
+                               report=True)
+    assert not isinstance(run.hand_out, functools.partial)  # compiled with the start
+    hand_out, calls = run.hand_out, []
+    run.hand_out = lambda *args: calls.append(args) or hand_out(*args)
+    result = run(rows, 20)
+    whole = pool.run_pool(rows, AGENT, EPISODES, 8, 8, dynamic=False, lanes=16)
+    np.testing.assert_array_equal(np.asarray(result.steps), np.asarray(whole.steps))
+    assert int(result.useful_steps) == int(whole.useful_steps)
+    assert len(calls) == 4  # one per job beyond the lanes
+
+
 def test_the_plan_of_widths_is_the_quickest_with_compiling():
     """Hand-computed: a lane-step costs 1 µs, widths 32 and 8 below 128."""
     plan = lambda remaining, compile_s: pool._plan(remaining, 128, (32, 8), 1e-6, compile_s)
