@@ -18,6 +18,7 @@ from __future__ import annotations
 import concurrent.futures
 import dataclasses
 import functools
+import itertools
 import json
 import multiprocessing
 import os
@@ -362,26 +363,56 @@ class Workers:
             self.shared = None
 
     def run(self, tasks: list[_Task], report: Callable):
-        """Yield ``(task, saved, compile seconds, worker)`` as each task ends."""
+        """Yield ``(task, saved, compile seconds, worker)`` as each task ends. Workers take
+        one task at a time: the first in the order given, then, when one is free, the one
+        :func:`_longest` chooses."""
         if not self.workers:
             for task in tasks:
                 sink = lambda finished, steps, task=task: report(task.path, finished, steps)
                 yield (task, *_run_task(task, sink, self.cache), os.getpid())
             return
-        futures = {self.executor.submit(_work, task): task for task in tasks}
-        pending = set(futures)
-        while pending:
-            finished, pending = concurrent.futures.wait(pending, timeout=0.25)
-            self._drain(report)
+        tasks = iter(tasks)
+        running = {self.executor.submit(_work, task): task
+                   for task in itertools.islice(tasks, self.workers)}
+        waiting = list(tasks)  # drawn while the first tasks compile
+        seconds: dict[int, float] = {}  # a program's run seconds, from its first chunk
+        held: dict[int, set] = {}  # the programs each worker has run
+        reported: set[str] = set()  # chunks that reported progress: compiled
+        while running:
+            finished, _ = concurrent.futures.wait(running, timeout=0.25,
+                                                  return_when=concurrent.futures.FIRST_COMPLETED)
+            self._drain(report, reported)
             for future in finished:
-                yield (futures[future], *future.result())
+                task = running.pop(future)
+                saved, compile_s, worker = future.result()
+                seconds.setdefault(task.program, float(saved["seconds"]))
+                held.setdefault(worker, set()).add(task.program)
+                if waiting:  # to the worker now free: the only one not busy
+                    compiling = {t.program for t in running.values() if t.path not in reported}
+                    chosen = waiting.pop(_longest(waiting, seconds, held[worker], compiling))
+                    running[self.executor.submit(_work, chosen)] = chosen
+                yield task, saved, compile_s, worker
 
-    def _drain(self, report: Callable) -> None:
+    def _drain(self, report: Callable, reported: set) -> None:
         while True:
             try:
-                report(*self.messages.get_nowait())
+                message = self.messages.get_nowait()
             except queue.Empty:
                 return
+            reported.add(message[0])
+            report(*message)
+
+
+def _longest(waiting: list[_Task], seconds: dict, held: set, compiling: set) -> int:
+    """The index in ``waiting`` of the task a free worker runs next, the longest first (so
+    that no long chunk starts last while the other workers idle): of a program none of
+    whose chunks has ended (its length unknown), else of the most ``seconds`` its first
+    chunk ran; ties to a program ``held`` (compiled by this worker), then in the order
+    dealt. A program another worker is ``compiling`` comes last: started now, it would
+    compile twice, not load from the shared cache."""
+    return min(range(len(waiting)), key=lambda i: (
+        waiting[i].program in compiling, -seconds.get(waiting[i].program, np.inf),
+        waiting[i].program not in held, i))
 
 
 def run(cfg: configs.Config, out=None, *, on_progress: Callable | None = None,

@@ -242,6 +242,19 @@ def test_workers_starting_together_take_chunks_of_different_programs():
     assert sweep._dealt(list("abcdef"), ["x", "x", "x", "y", "y", "z"]) == list("adfbec")
 
 
+def test_a_free_worker_takes_the_longest_chunk_unless_another_is_compiling_it():
+    """Table 6.1's second chunks of programs 0, 1, 2 waiting, as in one of its runs."""
+    waiting = [sweep._Task({}, {}, (0,), program, 1, False, {}, f"p{program}c1")
+               for program in (0, 1, 2)]
+    choose = lambda seconds, held=(), compiling=(): waiting[sweep._longest(
+        waiting, seconds, set(held), set(compiling))].program
+    assert choose({0: 7.9, 1: 5.5}) == 2  # no chunk of program 2 has ended: unknown
+    assert choose({0: 7.9, 1: 5.5}, compiling={2}) == 0  # it would compile twice
+    assert choose({0: 7.9, 1: 5.5, 2: 7.0}) == 0
+    assert choose({0: 5.0, 1: 5.0, 2: 5.0}, held={1}) == 1  # ties: its own program
+    assert choose({}, compiling={0, 1, 2}) == 0
+
+
 def test_workers_share_a_temporary_cache_unless_one_is_configured(monkeypatch):
     """Workers start no process before their first chunk."""
     with sweep.Workers(1) as workers:  # the tests' session cache
