@@ -130,20 +130,35 @@ a new job): one, as a trial lasts thousands of steps (each slot of a trial start
 scatter of every leaf of a lane for the loop to compile: Table 6.1's 88-slot widest batch
 5.3 s with 3 slots, 3.7 s with 1)."""
 
-HAND_OUT_SHARE = 16
+HAND_OUT_SLOTS_SHARE = 4
 """A pool run in segments (:class:`_Reported`) hands out jobs between them, not in its
-loop: its widest batch stops once one lane in ``HAND_OUT_SHARE`` is free (or as many as
-jobs are left), and those lanes take their jobs in a piece of their own, compiled at LLVM
-level 0. The widest batch then compiles like a narrower one: Table 6.1's 88-slot chunks of
-500 jobs on 128 lanes, start and widest batch 4.9-5.4 → 3.7-4.0 s on one core, run as
-fast (2.5 % more lane-steps, as lanes wait for a hand-out; 48 hand-outs of 1.6 ms). One
-lane in 8, 16 or 32: the same within noise."""
+loop: its widest batch stops once enough lanes are free (:func:`hand_out_at`), and those
+lanes, at most one in ``HAND_OUT_SLOTS_SHARE``, take their jobs in a piece of their own,
+compiled at LLVM level 0. The widest batch then compiles like a narrower one: Table 6.1's
+88-slot chunks of 500 jobs on 128 lanes, start and widest batch 4.9-5.4 → 3.7-4.0 s on
+one core, and run as fast."""
+
+HAND_OUT_SECONDS = 0.003
+"""A hand-out's cost, the piece and the segment's return: 3 ms for 32 slots on one core."""
 
 
 def hand_out_slots(lanes: int) -> int:
-    """Free lanes a pool of ``lanes`` lanes hands jobs to at once (see
-    :data:`HAND_OUT_SHARE`)."""
-    return max(1, lanes // HAND_OUT_SHARE)
+    """Free lanes a pool of ``lanes`` lanes hands jobs to at once, at most (see
+    :data:`HAND_OUT_SLOTS_SHARE`)."""
+    return max(1, lanes // HAND_OUT_SLOTS_SHARE)
+
+
+def hand_out_at(ended: int, steps: int, lane_step_s: float, slots: int) -> int:
+    """Free lanes the widest batch waits for before a hand-out, for the least time per job:
+    waiting for k lanes idles about k²/2r lane-steps (r: trials ending per step, ``ended``
+    over ``steps`` so far), against one hand-out (:data:`HAND_OUT_SECONDS`), so
+    k = √(2·r·HAND_OUT_SECONDS / lane_step_s), within 1 and ``slots``: 5-9 of 128 lanes
+    for W1's and Table 6.1's 88-slot chunks (trials of about 20 k steps), every slot for
+    trials of tens of steps."""
+    if not (ended and steps and lane_step_s):
+        return 1
+    best = np.sqrt(2 * ended / steps * HAND_OUT_SECONDS / lane_step_s)
+    return int(np.clip(np.round(best), 1, slots))
 
 
 _progress_sink: list[Callable] = []
@@ -271,7 +286,7 @@ class _Program:
             next_job=pool.next_job + gets_job.sum(dtype=jnp.int32))
 
     def hand_out(self, pool: _Pool, jobs: Jobs, n_jobs) -> _Pool:
-        """The next jobs given to up to :func:`hand_out_slots` free lanes."""
+        """The next jobs given to free lanes, at most :func:`hand_out_slots`."""
         width = pool.job.shape[0]
         (chosen,) = jnp.nonzero(pool.job < 0, size=hand_out_slots(width), fill_value=width)
         return self._give_jobs(pool, chosen, jobs, n_jobs)
@@ -323,33 +338,33 @@ class _Program:
                      jnp.zeros((n_rows, self.trial.n_episodes), jnp.int32), final,
                      jnp.uint32(0), jnp.int32(0))
 
-    def going(self, pool: _Pool, n_jobs, narrower: int, stops_for_jobs: bool = False):
+    def going(self, pool: _Pool, n_jobs, narrower: int, wait_for=None):
         """Whether a batch goes on: jobs are left, or more lanes are busy than
-        ``narrower`` (the next width; 0: none). With ``stops_for_jobs`` (static: jobs
-        are handed out between segments), while jobs are left only until enough lanes
-        are free to take them (:func:`hand_out_slots`, at most the jobs left)."""
+        ``narrower`` (the next width; 0: none). With ``wait_for`` (traced; jobs are handed
+        out between segments), while jobs are left only until that many lanes are free to
+        take them (at most the jobs left; see :func:`hand_out_at`)."""
         left = n_jobs - pool.next_job
-        if stops_for_jobs:
+        if wait_for is not None:
             free = (pool.job < 0).sum(dtype=jnp.int32)
-            slots = jnp.minimum(hand_out_slots(pool.job.shape[0]), left)
-            return jnp.where(left > 0, free < slots, self.busy(pool).sum() > narrower)
+            return jnp.where(left > 0, free < jnp.minimum(wait_for, left),
+                             self.busy(pool).sum() > narrower)
         return (left > 0) | (self.busy(pool).sum() > narrower)
 
     def run_width(self, pool: _Pool, jobs: Jobs, n_jobs, widths: tuple, index: int,
-                  narrower, iterations=None, between: bool = False) -> _Pool:
+                  narrower, iterations=None, wait_for=None) -> _Pool:
         """Iterations at ``widths[index]`` while :meth:`going` (towards ``narrower``
         lanes), at most ``iterations``. A narrower batch starts when no jobs are left, and a
         pool of no more jobs than lanes has begun them all: their loops hold no trial
-        starts; nor does the widest batch's with ``between`` (static: jobs are handed out
-        between segments), which stops for :meth:`hand_out` instead."""
+        starts; nor does the widest batch's given ``wait_for`` (jobs are handed out between
+        segments): it stops for :meth:`hand_out` instead."""
         hand_out = self.hands_out and index == 0
-        going = lambda p: self.going(p, n_jobs, narrower, stops_for_jobs=hand_out and between)
+        going = lambda p: self.going(p, n_jobs, narrower, wait_for if hand_out else None)
         if iterations is not None:
             end = pool.clock + iterations * STEPS_PER_ITERATION
             going = lambda p, go=going: go(p) & (p.clock < end)
         return jax.lax.while_loop(
             going, lambda p: self.advance(p, jobs, n_jobs,
-                                          hand_out=hand_out and not between), pool)
+                                          hand_out=hand_out and wait_for is None), pool)
 
     def narrow(self, pool: _Pool, narrower: int) -> _Pool:
         """The busy lanes gathered into a batch of ``narrower`` lanes."""
@@ -406,15 +421,16 @@ def _begin(jobs: Jobs, n_jobs, **static) -> _Pool:
     return _program(jobs.key.shape[0], **static).begin(jobs, n_jobs, static["widths"][0])
 
 
-def _segment(pool: _Pool, jobs: Jobs, n_jobs, narrower, index: int, **static):
+def _segment(pool: _Pool, jobs: Jobs, n_jobs, narrower, wait_for, index: int, **static):
     """At most :data:`REPORT_EVERY` iterations at ``widths[index]`` (more for a narrower
     batch, whose iterations are quicker), until no jobs are left and at most ``narrower``
-    lanes are busy: the pool, the jobs done, and which lanes are busy."""
+    lanes are busy, or ``wait_for`` lanes are free to take jobs: the pool, the jobs done,
+    and which lanes are busy."""
     program = _program(jobs.key.shape[0], **static)
     widths = static["widths"]
     iterations = REPORT_EVERY * max(1, widths[0] // widths[index])
     pool = program.run_width(pool, jobs, n_jobs, widths, index, narrower, iterations,
-                             between=True)
+                             wait_for)
     return pool, program.done(pool), program.busy(pool)
 
 
@@ -504,9 +520,9 @@ class _Reported:
 
     The pool's start, widest batch and hand-out (when it has more jobs than lanes) are
     compiled ahead of time, for jobs shaped like ``jobs`` (or the first jobs run). While
-    jobs are left, free lanes take them between segments (:data:`HAND_OUT_SHARE`). When
-    no jobs are left, the busy lanes may go on,
-    gathered on the host, at a narrower width that holds them, compiled when first
+    jobs are left, free lanes take them between segments (:func:`hand_out_at`). When no
+    jobs are left, the busy lanes may go on, gathered on the host, at a narrower width
+    that holds them, compiled when first
     reached: after each segment, the pool takes the widths that finish soonest
     (:func:`_plan`), from what each busy lane's trial has left (see :meth:`_remaining`),
     the seconds a lane-step took in the last segment
@@ -549,7 +565,7 @@ class _Reported:
                 (pool.lanes, pool.job))
             pool = pool._replace(lanes=lanes, job=job)
         f = self.pieces[piece]
-        args = ((pool, jobs, jnp.int32(0), jnp.int32(0)) if name == "segment"
+        args = ((pool, jobs, jnp.int32(0), jnp.int32(0), jnp.int32(0)) if name == "segment"
                 else (pool, jnp.float32(0)))
         return f.func.lower(*args, **f.keywords)
 
@@ -586,12 +602,13 @@ class _Reported:
             self._compile(jobs)
         n_jobs = jnp.asarray(n_jobs, jnp.int32)
         pool = self.begin(jobs, n_jobs)
-        lane_steps, index, lane_step_s = 0.0, 0, 0.0
+        lane_steps, index, lane_step_s, wait_for = 0.0, 0, 0.0, 1
         narrower = (self.widths + (0,))[1]  # while jobs are left
         while True:
             segment, clock = self._piece("segment", index), int(pool.clock)
             started = time.perf_counter()
-            pool, done, busy = segment(pool, jobs, n_jobs, jnp.int32(narrower))
+            pool, done, busy = segment(pool, jobs, n_jobs, jnp.int32(narrower),
+                                       jnp.int32(wait_for))
             _report(done, pool.useful_steps)
             ran = int(pool.clock) - clock
             lane_steps += ran * self.widths[index]
@@ -603,6 +620,8 @@ class _Reported:
             if int(pool.next_job) < int(n_jobs):
                 if not busy.all():
                     pool = self.hand_out(pool, jobs, n_jobs)
+                wait_for = hand_out_at(int(done), int(pool.clock), lane_step_s,
+                                       hand_out_slots(self.widths[0]))
                 continue
             if not lane_step_s:  # a pool begun on its jobs, at most narrower busy: time one
                 narrower = 0

@@ -162,10 +162,9 @@ def test_a_reported_pool_with_a_short_tail_stays_wide():
 
 
 def test_a_reported_pool_hands_out_jobs_between_its_segments():
-    """20 jobs on 16 lanes (a hand-out for each lane freed: 16 // HAND_OUT_SHARE = 1): the
-    widest batch stops as a lane's trial ends, the hand-out gives it the next job, and every
-    trial's steps are those of the pool run as one program, which hands out in its loop."""
-    assert pool.hand_out_slots(16) == 1
+    """20 jobs on 16 lanes: the widest batch stops as lanes' trials end, the hand-out
+    gives them the next jobs, and every trial's steps are those of the pool run as one
+    program, which hands out in its loop."""
     rows = jobs(20)
     run, _ = pool.compile_pool(rows, AGENT, EPISODES, 8, 8, dynamic=False, lanes=16,
                                report=True)
@@ -176,7 +175,18 @@ def test_a_reported_pool_hands_out_jobs_between_its_segments():
     whole = pool.run_pool(rows, AGENT, EPISODES, 8, 8, dynamic=False, lanes=16)
     np.testing.assert_array_equal(np.asarray(result.steps), np.asarray(whole.steps))
     assert int(result.useful_steps) == int(whole.useful_steps)
-    assert len(calls) == 4  # one per job beyond the lanes
+    assert 1 <= len(calls) <= 4  # four jobs beyond the lanes, at most four to a hand-out
+
+
+def test_a_hand_out_waits_for_the_free_lanes_that_cost_least():
+    """k = √(2·r·HAND_OUT_SECONDS / lane-step seconds), hand-computed, within 1 and the
+    slots: r = 64 trials in 20,000 steps at 0.4 µs a lane-step gives √32 ≈ 5.7."""
+    seconds = pool.HAND_OUT_SECONDS
+    assert pool.hand_out_at(64, 20_000, 0.4e-6 * seconds / 0.002, 32) == 6
+    assert pool.hand_out_at(1000, 1000, 3e-8, 16) == 16  # trials of a step: every slot
+    assert pool.hand_out_at(1, 10**6, 1e-6, 8) == 1
+    assert pool.hand_out_at(0, 100, 1e-6, 8) == 1  # no trial has ended yet
+    assert pool.hand_out_slots(16) == 4 and pool.hand_out_slots(2) == 1
 
 
 def test_the_plan_of_widths_is_the_quickest_with_compiling():
