@@ -522,13 +522,12 @@ class _Reported:
     compiled ahead of time, for jobs shaped like ``jobs`` (or the first jobs run). While
     jobs are left, free lanes take them between segments (:func:`hand_out_at`). When no
     jobs are left, the busy lanes may go on, gathered on the host, at a narrower width
-    that holds them, compiled when first
-    reached: after each segment, the pool takes the widths that finish soonest
-    (:func:`_plan`), from what each busy lane's trial has left (see :meth:`_remaining`),
-    the seconds a lane-step took in the last segment
-    and the seconds a width not compiled would take to compile. A short tail then stays
-    wide, and a long one (trials stuck for all their episodes) narrows. ``compile_s``
-    counts every compile's seconds."""
+    that holds them, compiled when first reached: after each segment, the pool takes the
+    widths that finish soonest (:func:`_plan`), from what each busy lane's trial has left
+    (see :meth:`_remaining`), the seconds a lane-step took in the last segment and the
+    seconds a width not compiled would take to compile. A short tail then stays wide, and
+    a long one (trials stuck for all their episodes) narrows. ``compile_s`` counts every
+    compile's seconds."""
 
     def __init__(self, static: dict, jobs: Jobs = None):
         self.widths, self.n_episodes = static["widths"], static["n_episodes"]
