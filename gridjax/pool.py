@@ -53,9 +53,10 @@ agent-steps/s)."""
 ONCE_OPTIONS = COMPILER_OPTIONS | (
     {"xla_backend_optimization_level": 0} if "xla_backend_optimization_level" in
     COMPILER_OPTIONS else {})
-"""XLA options for the pieces of a pool that run once (its start, which begins every lane,
-and its result): LLVM's optimisation level 0 compiles Table 6.1's 128-lane start in
-0.6-1.1 s against 2.1-3.1 s, and it then runs in 7-12 ms against 2-9 ms."""
+"""XLA options for the pieces of a pool that run once or once in many segments (its
+start, which begins every lane, its hand-out and its result): LLVM's optimisation level 0
+compiles Table 6.1's 128-lane start in 0.6-1.1 s against 2.1-3.1 s, and it then runs in
+7-12 ms against 2-9 ms."""
 
 SMALL_LOOPS_FLAG = ("--xla_backend_extra_options="
                     "xla_cpu_small_while_loop_byte_threshold=1000000000000")
@@ -130,10 +131,10 @@ a new job): one, as a trial lasts thousands of steps (each slot of a trial start
 scatter of every leaf of a lane for the loop to compile: Table 6.1's 88-slot widest batch
 5.3 s with 3 slots, 3.7 s with 1)."""
 
-HAND_OUT_SLOTS_SHARE = 4
+LANES_PER_HAND_OUT_SLOT = 4
 """A pool run in segments (:class:`_Reported`) hands out jobs between them, not in its
 loop: its widest batch stops once enough lanes are free (:func:`hand_out_at`), and those
-lanes, at most one in ``HAND_OUT_SLOTS_SHARE``, take their jobs in a piece of their own,
+lanes, at most one in ``LANES_PER_HAND_OUT_SLOT``, take their jobs in a piece of their own,
 compiled at LLVM level 0. The widest batch then compiles like a narrower one: Table 6.1's
 88-slot chunks of 500 jobs on 128 lanes, start and widest batch 4.9-5.4 → 3.7-4.0 s on
 one core, and run as fast."""
@@ -144,8 +145,8 @@ HAND_OUT_SECONDS = 0.003
 
 def hand_out_slots(lanes: int) -> int:
     """Free lanes a pool of ``lanes`` lanes hands jobs to at once, at most (see
-    :data:`HAND_OUT_SLOTS_SHARE`)."""
-    return max(1, lanes // HAND_OUT_SLOTS_SHARE)
+    :data:`LANES_PER_HAND_OUT_SLOT`)."""
+    return max(1, lanes // LANES_PER_HAND_OUT_SLOT)
 
 
 def hand_out_at(ended: int, steps: int, lane_step_s: float, slots: int) -> int:
@@ -518,7 +519,7 @@ class _Reported:
     them as one kernel (:data:`SMALL_LOOPS_FLAG`) and JAX may keep them in its persistent
     compilation cache (sweep workers share what each compiled).
 
-    The pool's start, widest batch and hand-out (when it has more jobs than lanes) are
+    The pool's start, widest batch and hand-out (when it has more rows than lanes) are
     compiled ahead of time, for jobs shaped like ``jobs`` (or the first jobs run). While
     jobs are left, free lanes take them between segments (:func:`hand_out_at`). When no
     jobs are left, the busy lanes may go on, gathered on the host, at a narrower width
@@ -601,19 +602,22 @@ class _Reported:
             self._compile(jobs)
         n_jobs = jnp.asarray(n_jobs, jnp.int32)
         pool = self.begin(jobs, n_jobs)
-        lane_steps, index, lane_step_s, wait_for = 0.0, 0, 0.0, 1
+        lane_steps, index, lane_step_s, wait_for, reported = 0.0, 0, 0.0, 1, 0
         narrower = (self.widths + (0,))[1]  # while jobs are left
         while True:
             segment, clock = self._piece("segment", index), int(pool.clock)
             started = time.perf_counter()
             pool, done, busy = segment(pool, jobs, n_jobs, jnp.int32(narrower),
                                        jnp.int32(wait_for))
-            _report(done, pool.useful_steps)
             ran = int(pool.clock) - clock
             lane_steps += ran * self.widths[index]
             if ran:
                 lane_step_s = (time.perf_counter() - started) / (ran * self.widths[index])
             busy = np.asarray(busy)
+            # segments that stop for a hand-out are shorter: report as often as before
+            if not busy.any() or clock + ran - reported >= REPORT_EVERY * STEPS_PER_ITERATION:
+                _report(done, pool.useful_steps)
+                reported = clock + ran
             if not busy.any():
                 return self._piece("result", index)(pool, jnp.float32(lane_steps))
             if int(pool.next_job) < int(n_jobs):

@@ -18,7 +18,6 @@ from __future__ import annotations
 import concurrent.futures
 import dataclasses
 import functools
-import itertools
 import json
 import multiprocessing
 import os
@@ -236,7 +235,7 @@ def _point_record(point: configs.Point) -> dict:
 @dataclasses.dataclass(frozen=True)
 class _Task:
     """One chunk to run: enough to rebuild it in another process from the config, and its
-    jobs, drawn (see :func:`_drawn`)."""
+    jobs, drawn (see :func:`_draw`)."""
     raw: dict
     kept: dict
     groups: tuple  # the batch
@@ -248,17 +247,16 @@ class _Task:
     drawn: tuple = None  # (jobs, optimal distances)
 
 
-def _drawn(tasks, programs: list[_Program], cache: dict, seconds: dict):
-    """``tasks`` with their jobs (trial keys, first maps) drawn in this process, as each is
-    taken: the map generator compiles here, once (its seconds go to ``seconds`` under this
-    process), not in every worker; a map that could not be drawn stops the sweep before
-    its chunk runs."""
-    for task in tasks:
-        program = programs[task.program]
-        chunks = program.chunks(task.alone)
-        jobs, optimal, compiled = program.job_arrays(chunks[task.chunk], len(chunks[0]), cache)
-        seconds[os.getpid()] = seconds.get(os.getpid(), 0.0) + compiled
-        yield dataclasses.replace(task, drawn=(jobs, optimal))
+def _draw(task: _Task, programs: list[_Program], cache: dict, seconds: dict) -> _Task:
+    """``task`` with its jobs (trial keys, first maps) drawn in this process: the map
+    generator compiles here, once (its seconds go to ``seconds`` under this process), not
+    in every worker; a map that could not be drawn stops the sweep before its chunk
+    runs."""
+    program = programs[task.program]
+    chunks = program.chunks(task.alone)
+    jobs, optimal, compiled = program.job_arrays(chunks[task.chunk], len(chunks[0]), cache)
+    seconds[os.getpid()] = seconds.get(os.getpid(), 0.0) + compiled
+    return dataclasses.replace(task, drawn=(jobs, optimal))
 
 
 def _run_task(task: _Task, sink: Callable, cache: dict) -> tuple[dict, float]:
@@ -362,26 +360,32 @@ class Workers:
             shutil.rmtree(self.shared, ignore_errors=True)
             self.shared = None
 
-    def run(self, tasks: list[_Task], report: Callable):
-        """Yield ``(task, saved, compile seconds, worker)`` as each task ends. Workers take
-        one task at a time: the first in the order given, then, when one is free, the one
-        :func:`_longest` chooses."""
+    def run(self, tasks: list[_Task], draw: Callable, report: Callable):
+        """Yield ``(task, saved, compile seconds, worker)`` as each task ends, each task
+        drawn (``draw(task)``, in this process) before it runs. Workers take one task at
+        a time: the first ``count`` in the order given, then, when one is free, the one
+        :func:`_longest` chooses; the others are drawn meanwhile, in order."""
         if not self.workers:
             for task in tasks:
                 sink = lambda finished, steps, task=task: report(task.path, finished, steps)
-                yield (task, *_run_task(task, sink, self.cache), os.getpid())
+                yield (task, *_run_task(draw(task), sink, self.cache), os.getpid())
             return
-        tasks = iter(tasks)
-        running = {self.executor.submit(_work, task): task
-                   for task in itertools.islice(tasks, self.workers)}
-        waiting = list(tasks)  # drawn while the first tasks compile
+        waiting, running = list(tasks), {}
+        for task in waiting[:self.workers]:  # each begins as soon as it is drawn
+            task = draw(task)
+            running[self.executor.submit(_work, task)] = task
+        waiting = waiting[self.workers:]
         seconds: dict[int, float] = {}  # a program's run seconds, from its first chunk
         held: dict[int, set] = {}  # the programs each worker has run
         reported: set[str] = set()  # chunks that reported progress: compiled
         while running:
-            finished, _ = concurrent.futures.wait(running, timeout=0.25,
-                                                  return_when=concurrent.futures.FIRST_COMPLETED)
+            undrawn = next((i for i, task in enumerate(waiting) if task.drawn is None), None)
+            finished, _ = concurrent.futures.wait(
+                running, timeout=0.25 if undrawn is None else 0,
+                return_when=concurrent.futures.FIRST_COMPLETED)
             self._drain(report, reported)
+            if not finished and undrawn is not None:
+                waiting[undrawn] = draw(waiting[undrawn])
             for future in finished:
                 task = running.pop(future)
                 saved, compile_s, worker = future.result()
@@ -390,6 +394,7 @@ class Workers:
                 if waiting:  # to the worker now free: the only one not busy
                     compiling = {t.program for t in running.values() if t.path not in reported}
                     chosen = waiting.pop(_longest(waiting, seconds, held[worker], compiling))
+                    chosen = chosen if chosen.drawn is not None else draw(chosen)
                     running[self.executor.submit(_work, chosen)] = chosen
                 yield task, saved, compile_s, worker
 
@@ -468,8 +473,9 @@ def run(cfg: configs.Config, out=None, *, on_progress: Callable | None = None,
                         raise ValueError(f"results: {path} belongs to another sweep; "
                                          f"remove {out} or choose another --out")
                     chunk_results.append(saved)
-            dealt = _drawn(_dealt(tasks, keys), programs, runner.cache, compile_by_worker)
-            for task, saved, seconds, worker in runner.run(dealt, report):
+            draw = functools.partial(_draw, programs=programs, cache=runner.cache,
+                                     seconds=compile_by_worker)
+            for task, saved, seconds, worker in runner.run(_dealt(tasks, keys), draw, report):
                 running.pop(task.path, None)
                 chunk_results.append(saved)
                 compile_by_worker[worker] = compile_by_worker.get(worker, 0.0) + seconds

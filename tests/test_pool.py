@@ -180,9 +180,11 @@ def test_a_reported_pool_hands_out_jobs_between_its_segments():
 
 def test_a_hand_out_waits_for_the_free_lanes_that_cost_least():
     """k = √(2·r·HAND_OUT_SECONDS / lane-step seconds), hand-computed, within 1 and the
-    slots: r = 64 trials in 20,000 steps at 0.4 µs a lane-step gives √32 ≈ 5.7."""
-    seconds = pool.HAND_OUT_SECONDS
-    assert pool.hand_out_at(64, 20_000, 0.4e-6 * seconds / 0.002, 32) == 6
+    slots: r = 64 trials in 20,000 steps, and a lane-step of 2r·HAND_OUT_SECONDS/32
+    seconds, gives √32 ≈ 5.7."""
+    lane_step_s = 2 * (64 / 20_000) * pool.HAND_OUT_SECONDS / 32
+    assert pool.hand_out_at(64, 20_000, lane_step_s, 32) == 6
+    assert pool.hand_out_at(64, 20_000, lane_step_s, 4) == 4
     assert pool.hand_out_at(1000, 1000, 3e-8, 16) == 16  # trials of a step: every slot
     assert pool.hand_out_at(1, 10**6, 1e-6, 8) == 1
     assert pool.hand_out_at(0, 100, 1e-6, 8) == 1  # no trial has ended yet
