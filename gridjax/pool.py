@@ -26,7 +26,7 @@ from gridjax import maps
 from gridjax.agents import Agent
 from gridjax.env import EnvParams, may_be_dynamic
 from gridjax.trial import Lane, Trial, TrialResult
-from gridjax.validation import concrete
+from gridjax.validation import check_range, concrete
 
 DEFAULT_LANES = 256
 STEPS_PER_ITERATION = 4
@@ -598,6 +598,7 @@ class _Reported:
         return (self.n_episodes - episode) * np.maximum(np.maximum(mean, current), 1)
 
     def __call__(self, jobs: Jobs, n_jobs) -> PoolResult:
+        check_range("n_jobs", n_jobs, 0, jobs.key.shape[0], integer=True)
         if self._lowering is None:
             self._compile(jobs)
         n_jobs = jnp.asarray(n_jobs, jnp.int32)
@@ -686,6 +687,7 @@ def run_pool(jobs: Jobs, agent: Agent, n_episodes: int, height: int, width: int,
     goes to the :class:`reporting` sinks (the pool then runs from the host in segments, so
     not inside another function's ``jit``)."""
     n_rows = jobs.key.shape[0]
+    check_range("n_jobs", n_jobs, 0, n_rows, integer=True)  # a row each
     n_jobs = jnp.asarray(n_rows if n_jobs is None else n_jobs, jnp.int32)
     static = _static(agent, n_episodes, height, width, n_rows, **options)
     if isinstance(jobs.key, jax.core.Tracer):

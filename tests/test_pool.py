@@ -176,6 +176,11 @@ def test_a_reported_pool_hands_out_jobs_between_its_segments():
     np.testing.assert_array_equal(np.asarray(result.steps), np.asarray(whole.steps))
     assert int(result.useful_steps) == int(whole.useful_steps)
     assert 1 <= len(calls) <= 4  # four jobs beyond the lanes, at most four to a hand-out
+    for n_jobs in (21, -1, 2.5):  # a job is a row
+        with pytest.raises(ValueError, match=r"n_jobs: .* \[0, 20\]"):
+            run(rows, n_jobs)
+    with pytest.raises(ValueError, match="n_jobs"):
+        pool.run_pool(rows, AGENT, EPISODES, 8, 8, n_jobs=21, dynamic=False)
 
 
 def test_a_hand_out_waits_for_the_free_lanes_that_cost_least():
