@@ -370,10 +370,15 @@ class Workers:
                 sink = lambda finished, steps, task=task: report(task.path, finished, steps)
                 yield (task, *_run_task(draw(task), sink, self.cache), os.getpid())
             return
-        waiting, running = list(tasks), {}
-        for task in waiting[:self.workers]:  # each begins as soon as it is drawn
-            task = draw(task)
+        running: dict = {}
+
+        def begin(task: _Task) -> None:
+            task = task if task.drawn is not None else draw(task)
             running[self.executor.submit(_work, task)] = task
+
+        waiting = list(tasks)
+        for task in waiting[:self.workers]:  # each begins as soon as it is drawn
+            begin(task)
         waiting = waiting[self.workers:]
         seconds: dict[int, float] = {}  # a program's run seconds, from its first chunk
         held: dict[int, set] = {}  # the programs each worker has run
@@ -393,9 +398,7 @@ class Workers:
                 held.setdefault(worker, set()).add(task.program)
                 if waiting:  # to the worker now free: the only one not busy
                     compiling = {t.program for t in running.values() if t.path not in reported}
-                    chosen = waiting.pop(_longest(waiting, seconds, held[worker], compiling))
-                    chosen = chosen if chosen.drawn is not None else draw(chosen)
-                    running[self.executor.submit(_work, chosen)] = chosen
+                    begin(waiting.pop(_longest(waiting, seconds, held[worker], compiling)))
                 yield task, saved, compile_s, worker
 
     def _drain(self, report: Callable, reported: set) -> None:
