@@ -63,7 +63,7 @@ Table 6.1's γ = 0.1 and 0.3 rows, mostly stuck trials, ran on one core in 9 s a
 and 11 s at 16 (each with a row or two of short trials beside them), where its γ group
 took 45 s at 24 slots."""
 MAP_BATCH = 64
-"""First maps drawn per call of the compiled map generator: one compile (1.7 s for 32×32)
+"""First maps drawn per call of the compiled map generator: one compile (1.8 s for 32×32)
 serves chunks of every size."""
 RESULTS_ROOT = Path("results")
 
@@ -176,12 +176,16 @@ class _Program:
                                              "max_attempts", "dynamic"))
 def _draw_jobs(root, point_index, group, trial, env_params, mode: str, height: int,
                width: int, generator: str, max_attempts: int, dynamic: bool):
-    """Jobs' trial keys (their data), first maps and the maps' optimal distances."""
+    """Jobs' trial keys (their data), first maps and the maps' optimal distances. The maps
+    are drawn one after another (``lax.map``): under ``vmap`` each draw's loops (attempts,
+    blobs, BFS rings) ran as long as the slowest lane's, with every carry selected per
+    lane; for 64 maps of 32×32 on one core that took 48 against 16 ms, and 2.65 against
+    1.8 s to compile."""
     env = GridWorld(height, width, generator, max_attempts, dynamic=dynamic)
-    sample = jax.vmap(env.draw_map)(map_keys(root, mode, point_index, group, trial),
-                                    env_params)
+    sample = jax.lax.map(lambda args: env.draw_map(*args),
+                         (map_keys(root, mode, point_index, group, trial), env_params))
     return (jax.random.key_data(trial_keys(root, point_index, trial)), sample,
-            jax.vmap(maps.optimal_distance)(sample.grid))
+            jax.lax.map(maps.optimal_distance, sample.grid))
 
 
 def _job_generator(args, point: configs.Point, cache: dict):
