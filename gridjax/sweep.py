@@ -24,6 +24,7 @@ import os
 import queue
 import shutil
 import tempfile
+import threading
 import time
 from pathlib import Path
 from typing import Callable
@@ -65,6 +66,11 @@ took 45 s at 24 slots."""
 MAP_BATCH = 64
 """First maps drawn per call of the compiled map generator: one compile (1.8 s for 32×32)
 serves chunks of every size."""
+START_METHOD = ("forkserver" if "forkserver" in multiprocessing.get_all_start_methods()
+                else "spawn")
+"""How worker processes start: forked from a server that has imported this module (and so
+JAX, whose backend it never starts), where the platform has one; a spawned worker imports
+it itself (1.7 s of CPU each, beside the map drawing of the sweep's start)."""
 RESULTS_ROOT = Path("results")
 
 load_config = configs.load
@@ -333,8 +339,11 @@ class Workers:
         if isinstance(count, bool) or not isinstance(count, int) or count < 0:
             raise ValueError(f"workers: {count!r} is not 0 (this process) or a count >= 1")
         self.workers, self.executor, self.cache, self.shared = count, None, {}, None
+        self._starting = None
         if count:
-            context = multiprocessing.get_context("spawn")
+            context = multiprocessing.get_context(START_METHOD)
+            if START_METHOD == "forkserver":
+                context.set_forkserver_preload([__name__])
             cpus = sorted(os.sched_getaffinity(0))
             self.cpus, self.messages = context.Queue(), context.Queue()
             for i in range(count):
@@ -347,8 +356,11 @@ class Workers:
             self.executor = concurrent.futures.ProcessPoolExecutor(
                 count, mp_context=context, initializer=_start_worker,
                 initargs=(self.cpus, self.messages, settings))
-            for _ in range(count):  # workers start now, while the first jobs are drawn
-                self.executor.submit(os.getpid)
+            # workers start now, while the first jobs are drawn (the first waits for the
+            # fork server to import this module)
+            self._starting = threading.Thread(target=lambda: [
+                self.executor.submit(os.getpid) for _ in range(count)], daemon=True)
+            self._starting.start()
 
     def __enter__(self) -> Workers:
         return self
@@ -357,6 +369,9 @@ class Workers:
         self.close(failed=kind is not None)
 
     def close(self, failed: bool = False) -> None:
+        if self._starting is not None:
+            self._starting.join()
+            self._starting = None
         if self.executor is not None:
             self.executor.shutdown(wait=not failed, cancel_futures=True)
             self.executor = None
@@ -433,7 +448,8 @@ def run(cfg: configs.Config, out=None, *, on_progress: Callable | None = None,
     """Run ``cfg`` into ``out`` (default ``results/<name>``), resuming what a previous run
     of the same config left there. Chunks run in ``workers`` processes, one core each
     (default: one per core; 0 runs them in this process; or a :class:`Workers` to share);
-    workers are spawned, so a calling script needs ``if __name__ == "__main__":``.
+    workers start as new interpreters (:data:`START_METHOD`), so a calling script needs
+    ``if __name__ == "__main__":``.
     ``on_progress(trials_done, trials_total, agent_steps)`` is called every few thousand
     steps. Returns the directory."""
     out = Path(out) if out is not None else RESULTS_ROOT / cfg.name

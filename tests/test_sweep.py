@@ -256,7 +256,7 @@ def test_a_free_worker_takes_the_longest_chunk_unless_another_is_compiling_it():
 
 
 def test_workers_share_a_temporary_cache_unless_one_is_configured(monkeypatch):
-    """Workers start no process before their first chunk."""
+    """Workers share the cache configured, else a temporary one, removed when they close."""
     with sweep.Workers(1) as workers:  # the tests' session cache
         assert workers.settings["jax_compilation_cache_dir"] == jax.config.jax_compilation_cache_dir
         assert workers.shared is None
