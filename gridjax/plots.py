@@ -52,11 +52,11 @@ def metric_against(ax, rows: list[dict], param: str, metric: str = "average_time
     return ax
 
 
-def save(figure, path) -> None:
+def _png(figure) -> bytes:
     buffer = io.BytesIO()
     figure.savefig(buffer, format="png", dpi=100, bbox_inches="tight")
     plt.close(figure)
-    results.write_atomic(path, buffer.getvalue())
+    return buffer.getvalue()
 
 
 def _label(point: dict) -> str:
@@ -65,18 +65,36 @@ def _label(point: dict) -> str:
     return f"{point['label']} {values}".strip()
 
 
-def write_all(out, points: list[dict], steps: np.ndarray, rows: list[dict]) -> list[Path]:
-    """Every plot of a results directory under ``out/plots``; returns their paths."""
+def _curves(group: int, steps: np.ndarray, labels: list[str]) -> bytes:
+    figure, ax = plt.subplots(figsize=(7, 4.5))
+    render.learning_curve(steps, labels=labels, ax=ax, log=True)
+    ax.set_title(f"group {group}: learning curves")
+    return _png(figure)
+
+
+def _against(group: int, rows: list[dict], param: str) -> bytes:
+    figure, ax = plt.subplots(figsize=(6, 4))
+    metric_against(ax, rows, param, optimal=True)
+    ax.set_title(f"group {group}: average time to completion")
+    return _png(figure)
+
+
+def _draw(plot: tuple) -> bytes:
+    """One plot of :func:`write_all` as PNG bytes: ``(function, *arguments)``."""
+    return plot[0](*plot[1:])
+
+
+def write_all(out, points: list[dict], steps: np.ndarray, rows: list[dict],
+              mapper=map) -> list[Path]:
+    """Every plot of a results directory under ``out/plots``; returns their paths. The
+    plots are drawn through ``mapper`` (the builtin ``map``, or an executor's to draw them
+    side by side)."""
     out = Path(out) / "plots"
-    written = []
+    paths, plots = [], []
     for group in sorted({p["group"] for p in points}):
         index = [p["index"] for p in points if p["group"] == group]
-        figure, ax = plt.subplots(figsize=(7, 4.5))
-        render.learning_curve(steps[index], labels=[_label(points[i]) for i in index],
-                              ax=ax, log=True)
-        ax.set_title(f"group {group}: learning curves")
-        written.append(out / f"curves_group{group}.png")
-        save(figure, written[-1])
+        paths.append(out / f"curves_group{group}.png")
+        plots.append((_curves, group, steps[index], [_label(points[i]) for i in index]))
         group_rows = [rows[i] for i in index]
         swept = [path for path in points[index[0]]["values"]
                  if len({str(r[path]) for r in group_rows}) > 1]
@@ -85,9 +103,8 @@ def write_all(out, points: list[dict], steps: np.ndarray, rows: list[dict]) -> l
                 [float(r[param]) for r in group_rows]
             except (TypeError, ValueError):
                 continue  # a swept option (a name, a variant) has no axis
-            figure, ax = plt.subplots(figsize=(6, 4))
-            metric_against(ax, group_rows, param, optimal=True)
-            ax.set_title(f"group {group}: average time to completion")
-            written.append(out / f"group{group}_{param.replace('.', '_')}.png")
-            save(figure, written[-1])
-    return written
+            paths.append(out / f"group{group}_{param.replace('.', '_')}.png")
+            plots.append((_against, group, group_rows, param))
+    for path, png in zip(paths, mapper(_draw, plots)):
+        results.write_atomic(path, png)
+    return paths

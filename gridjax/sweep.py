@@ -18,6 +18,7 @@ from __future__ import annotations
 import concurrent.futures
 import dataclasses
 import functools
+import importlib
 import json
 import multiprocessing
 import os
@@ -379,6 +380,11 @@ class Workers:
             shutil.rmtree(self.shared, ignore_errors=True)
             self.shared = None
 
+    def map(self, function: Callable, items):
+        """``map(function, items)`` run in the workers (``function`` at a module's top
+        level), or in this process."""
+        return self.executor.map(function, items) if self.workers else map(function, items)
+
     def run(self, tasks: list[_Task], draw: Callable, report: Callable):
         """Yield ``(task, saved, compile seconds, worker)`` as each task ends, each task
         drawn (``draw(task)``, in this process) before it runs. Workers take one task at
@@ -418,6 +424,8 @@ class Workers:
                 if waiting:  # to the worker now free: the only one not busy
                     compiling = {t.program for t in running.values() if t.path not in reported}
                     begin(waiting.pop(_longest(waiting, seconds, held[worker], compiling)))
+                elif running:  # idle until the others end: ready to draw the plots then
+                    self.executor.submit(importlib.import_module, "gridjax.plots")
                 yield task, saved, compile_s, worker
 
     def _drain(self, report: Callable, reported: set) -> None:
@@ -510,25 +518,26 @@ def run(cfg: configs.Config, out=None, *, on_progress: Callable | None = None,
             if last["keep"] == "best":
                 points = [p for p in cfg.points(kept) if p.group == batch[-1]]
                 kept = _keep_best(kept, last["param"], points, chunk_results)
+        points = cfg.points(kept)
+        steps = np.zeros((len(points), cfg.trials, cfg.episodes), np.int32)
+        optimal = np.zeros((len(points), cfg.trials), np.int32)
+        for saved in chunk_results:
+            steps[saved["point"], saved["trial"]] = saved["steps"]
+            optimal[saved["point"], saved["trial"]] = saved["optimal"]
+        # Workers compile and run side by side: the seconds on the critical path.
+        compile_s = max(compile_by_worker.values(), default=0.0)
+        _write(out, cfg, points, steps, optimal, dict(
+            wall_s=time.perf_counter() - started, compile_s=compile_s,
+            run_s=max(run_by_worker.values(), default=0.0), workers=runner.workers,
+            steps_run=steps_run,
+            agent_steps=sum(int(s["useful_steps"]) for s in chunk_results),
+            lane_steps=sum(float(s["lane_steps"]) for s in chunk_results)),
+            runner.map)
     except BaseException:
         runner.close(failed=True)
         raise
     if runner is not workers:
         runner.close()
-    points = cfg.points(kept)
-    steps = np.zeros((len(points), cfg.trials, cfg.episodes), np.int32)
-    optimal = np.zeros((len(points), cfg.trials), np.int32)
-    for saved in chunk_results:
-        steps[saved["point"], saved["trial"]] = saved["steps"]
-        optimal[saved["point"], saved["trial"]] = saved["optimal"]
-    # Workers compile and run side by side: the seconds on the critical path.
-    compile_s = max(compile_by_worker.values(), default=0.0)
-    _write(out, cfg, points, steps, optimal, dict(
-        wall_s=time.perf_counter() - started, compile_s=compile_s,
-        run_s=max(run_by_worker.values(), default=0.0), workers=runner.workers,
-        steps_run=steps_run,
-        agent_steps=sum(int(s["useful_steps"]) for s in chunk_results),
-        lane_steps=sum(float(s["lane_steps"]) for s in chunk_results)))
     return out
 
 
@@ -582,7 +591,8 @@ def _claim(out: Path, cfg: configs.Config) -> None:
     results.write_json(record, {"config": cfg.raw, "points": []})
 
 
-def _write(out: Path, cfg: configs.Config, points, steps, optimal, timing: dict) -> None:
+def _write(out: Path, cfg: configs.Config, points, steps, optimal, timing: dict,
+           mapper=map) -> None:
     from gridjax import plots
 
     records = [_point_record(p) for p in points]
@@ -598,7 +608,7 @@ def _write(out: Path, cfg: configs.Config, points, steps, optimal, timing: dict)
                            for path, v in values.items()})
     rows = results.summary_rows(records, steps, optimal, [_cap(p) for p in points])
     results.write_summary(out / "summary.csv", rows)
-    plots.write_all(out, records, steps, rows)
+    plots.write_all(out, records, steps, rows, mapper)
     run_s = timing["run_s"]
     results.write_json(out / "manifest.json", {
         "name": cfg.name, "seed": cfg.seed, "trials": cfg.trials, "episodes": cfg.episodes,

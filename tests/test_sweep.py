@@ -140,7 +140,8 @@ def test_a_sweep_killed_mid_run_resumes_to_the_same_results(quick, tmp_path):
 def test_worker_processes_give_the_same_results(quick, tmp_path):
     """Chunks run in two worker processes (one core each), on 8 lanes: the same results as
     the fixture's run in this process on 128 lanes, and the progress reaches every trial.
-    A second sweep on the same workers compiles nothing."""
+    A second sweep on the same workers compiles nothing, and the plots they draw are the
+    same."""
     seen = []
     cfg = sweep.load_config(ROOT / "sweeps/quick.toml")
     with sweep.Workers(2) as workers:
@@ -153,6 +154,8 @@ def test_worker_processes_give_the_same_results(quick, tmp_path):
     assert split.manifest["workers"] == 2
     assert seen[-1] == (64, 64, whole.manifest["agent_steps"])
     assert len(list((out / "chunks").glob("*.npz"))) == 4
+    plots = lambda root: {p.name: p.read_bytes() for p in (root / "plots").glob("*.png")}
+    assert plots(out) == plots(quick[0])  # drawn in the workers
     assert results.load(again).manifest["compile_s"] == 0
     with pytest.raises(ValueError, match="workers: -1"):
         sweep.Workers(-1)
