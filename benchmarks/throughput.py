@@ -83,8 +83,7 @@ def run_workload(name: str, scale: float, workers: int | None = None) -> dict:
         res = results.load(Path(out) / name)
         per_size = _rate_per_size(res, sorted((Path(out) / name / "chunks").glob("*.npz")))
     manifest = res.manifest
-    rss = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
-    workers_rss = resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss
+    rss = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
     figures = {
         "workload": name, "scale": scale, "points": manifest["points"],
         "trials": manifest["trials"], "episodes": manifest["episodes"],
@@ -94,7 +93,7 @@ def run_workload(name: str, scale: float, workers: int | None = None) -> dict:
         "useful_steps_per_s": manifest["useful_steps_per_s"],
         "lane_utilisation": manifest["lane_utilisation"],
         # this process and its workers together (each worker at most the largest one)
-        "peak_rss_mb": round((rss + manifest["workers"] * workers_rss) / 1024, 1),
+        "peak_rss_mb": round(rss + manifest["workers"] * manifest["worker_peak_rss_mb"], 1),
     }
     if len(per_size) > 1:
         figures["steps_per_s_per_core_by_size"] = per_size

@@ -23,6 +23,7 @@ import json
 import multiprocessing
 import os
 import queue
+import resource
 import shutil
 import tempfile
 import threading
@@ -316,10 +317,15 @@ def _start_worker(cpus, messages, settings: dict) -> None:
     _worker.update(messages=messages, cache={})
 
 
-def _work(task: _Task) -> tuple[dict, float, int]:
+def _peak_rss_mb() -> float:
+    """This process's peak resident memory."""
+    return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
+
+
+def _work(task: _Task) -> tuple[dict, float, int, float]:
     sink = lambda finished, steps: _worker["messages"].put((task.path, finished, steps))
     saved, seconds = _run_task(task, sink, _worker["cache"])
-    return saved, seconds, os.getpid()
+    return saved, seconds, os.getpid(), _peak_rss_mb()
 
 
 def default_workers() -> int:
@@ -386,14 +392,16 @@ class Workers:
         return self.executor.map(function, items) if self.workers else map(function, items)
 
     def run(self, tasks: list[_Task], draw: Callable, report: Callable):
-        """Yield ``(task, saved, compile seconds, worker)`` as each task ends, each task
-        drawn (``draw(task)``, in this process) before it runs. Workers take one task at
-        a time: the first ``count`` in the order given, then, when one is free, the one
-        :func:`_longest` chooses; the others are drawn meanwhile, in order."""
+        """Yield ``(task, saved, compile seconds, worker, its peak memory in MB)`` as each
+        task ends, each task drawn (``draw(task)``, in this process) before it runs.
+        Workers take one task at a time: the first ``count`` in the order given, then,
+        when one is free, the one :func:`_longest` chooses; the others are drawn
+        meanwhile, in order."""
         if not self.workers:
             for task in tasks:
                 sink = lambda finished, steps, task=task: report(task.path, finished, steps)
-                yield (task, *_run_task(draw(task), sink, self.cache), os.getpid())
+                yield (task, *_run_task(draw(task), sink, self.cache), os.getpid(),
+                       _peak_rss_mb())
             return
         running: dict = {}
 
@@ -418,7 +426,7 @@ class Workers:
                 waiting[undrawn] = draw(waiting[undrawn])
             for future in finished:
                 task = running.pop(future)
-                saved, compile_s, worker = future.result()
+                saved, compile_s, worker, peak_rss_mb = future.result()
                 seconds.setdefault(task.program, float(saved["seconds"]))
                 held.setdefault(worker, set()).add(task.program)
                 if waiting:  # to the worker now free: the only one not busy
@@ -426,7 +434,7 @@ class Workers:
                     begin(waiting.pop(_longest(waiting, seconds, held[worker], compiling)))
                 elif running:  # idle until the others end: ready to draw the plots then
                     self.executor.submit(importlib.import_module, "gridjax.plots")
-                yield task, saved, compile_s, worker
+                yield task, saved, compile_s, worker, peak_rss_mb
 
     def _drain(self, report: Callable, reported: set) -> None:
         while True:
@@ -469,7 +477,7 @@ def run(cfg: configs.Config, out=None, *, on_progress: Callable | None = None,
     started = time.perf_counter()
     compile_by_worker: dict[int, float] = {}
     run_by_worker: dict[int, float] = {}
-    steps_run = 0
+    steps_run, peak_rss_mb = 0, 0.0
     kept: dict = {}
     chunk_results: list[dict] = []
     running: dict[str, tuple[int, int]] = {}
@@ -506,7 +514,9 @@ def run(cfg: configs.Config, out=None, *, on_progress: Callable | None = None,
                     chunk_results.append(saved)
             draw = functools.partial(_draw, programs=programs, cache=runner.cache,
                                      seconds=compile_by_worker)
-            for task, saved, seconds, worker in runner.run(_dealt(tasks, keys), draw, report):
+            for task, saved, seconds, worker, rss in runner.run(_dealt(tasks, keys), draw,
+                                                                report):
+                peak_rss_mb = max(peak_rss_mb, rss)
                 running.pop(task.path, None)
                 chunk_results.append(saved)
                 compile_by_worker[worker] = compile_by_worker.get(worker, 0.0) + seconds
@@ -529,7 +539,7 @@ def run(cfg: configs.Config, out=None, *, on_progress: Callable | None = None,
         _write(out, cfg, points, steps, optimal, dict(
             wall_s=time.perf_counter() - started, compile_s=compile_s,
             run_s=max(run_by_worker.values(), default=0.0), workers=runner.workers,
-            steps_run=steps_run,
+            steps_run=steps_run, worker_peak_rss_mb=peak_rss_mb,
             agent_steps=sum(int(s["useful_steps"]) for s in chunk_results),
             lane_steps=sum(float(s["lane_steps"]) for s in chunk_results)),
             runner.map)
@@ -617,6 +627,7 @@ def _write(out: Path, cfg: configs.Config, points, steps, optimal, timing: dict,
         "run_s": round(run_s, 3), "agent_steps": timing["agent_steps"],
         "useful_steps_per_s": round(timing["steps_run"] / run_s, 1) if run_s else None,
         "workers": timing["workers"],
+        "worker_peak_rss_mb": round(timing["worker_peak_rss_mb"], 1),
         "lane_utilisation": round(timing["agent_steps"] / timing["lane_steps"], 4)
         if timing["lane_steps"] else None,
         "finished": time.strftime("%Y-%m-%dT%H:%M:%S%z")})

@@ -152,6 +152,7 @@ def test_worker_processes_give_the_same_results(quick, tmp_path):
     np.testing.assert_array_equal(whole.steps, split.steps)
     assert whole.summary == split.summary
     assert split.manifest["workers"] == 2
+    assert 0 < split.manifest["worker_peak_rss_mb"] < 4096  # each worker's, not this one's
     assert seen[-1] == (64, 64, whole.manifest["agent_steps"])
     assert len(list((out / "chunks").glob("*.npz"))) == 4
     plots = lambda root: {p.name: p.read_bytes() for p in (root / "plots").glob("*.png")}
