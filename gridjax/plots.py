@@ -8,15 +8,29 @@ from __future__ import annotations
 import io
 from pathlib import Path
 
-import matplotlib
+import numpy as np
 
-matplotlib.use("Agg")
-import matplotlib.pyplot as plt  # noqa: E402
-import numpy as np  # noqa: E402
-
-from gridjax import render, results  # noqa: E402
+from gridjax import results
 
 LOG_SPAN = 20.0
+
+
+def _pyplot():
+    """matplotlib's pyplot, on the Agg backend, imported when a plot is drawn (0.5 s): a
+    sweep draws its plots in its workers, and this process need not import it."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    return plt
+
+
+def prepare() -> None:
+    """Import what drawing a plot needs, ahead of the first."""
+    from gridjax import render  # noqa: F401 (matplotlib with it)
+
+    _pyplot()
 
 
 def metric_against(ax, rows: list[dict], param: str, metric: str = "average_time",
@@ -55,7 +69,7 @@ def metric_against(ax, rows: list[dict], param: str, metric: str = "average_time
 def _png(figure) -> bytes:
     buffer = io.BytesIO()
     figure.savefig(buffer, format="png", dpi=100, bbox_inches="tight")
-    plt.close(figure)
+    _pyplot().close(figure)
     return buffer.getvalue()
 
 
@@ -66,14 +80,16 @@ def _label(point: dict) -> str:
 
 
 def _curves(group: int, steps: np.ndarray, labels: list[str]) -> bytes:
-    figure, ax = plt.subplots(figsize=(7, 4.5))
+    from gridjax import render
+
+    figure, ax = _pyplot().subplots(figsize=(7, 4.5))
     render.learning_curve(steps, labels=labels, ax=ax, log=True)
     ax.set_title(f"group {group}: learning curves")
     return _png(figure)
 
 
 def _against(group: int, rows: list[dict], param: str) -> bytes:
-    figure, ax = plt.subplots(figsize=(6, 4))
+    figure, ax = _pyplot().subplots(figsize=(6, 4))
     metric_against(ax, rows, param, optimal=True)
     ax.set_title(f"group {group}: average time to completion")
     return _png(figure)

@@ -18,7 +18,6 @@ from __future__ import annotations
 import concurrent.futures
 import dataclasses
 import functools
-import importlib
 import json
 import multiprocessing
 import os
@@ -36,7 +35,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from gridjax import config as configs
-from gridjax import maps, pool, results
+from gridjax import maps, plots, pool, results
 from gridjax.agents import Agent
 from gridjax.env import GridWorld
 
@@ -433,7 +432,7 @@ class Workers:
                     compiling = {t.program for t in running.values() if t.path not in reported}
                     begin(waiting.pop(_longest(waiting, seconds, held[worker], compiling)))
                 elif running:  # idle until the others end: ready to draw the plots then
-                    self.executor.submit(importlib.import_module, "gridjax.plots")
+                    self.executor.submit(plots.prepare)
                 yield task, saved, compile_s, worker, peak_rss_mb
 
     def _drain(self, report: Callable, reported: set) -> None:
@@ -603,8 +602,6 @@ def _claim(out: Path, cfg: configs.Config) -> None:
 
 def _write(out: Path, cfg: configs.Config, points, steps, optimal, timing: dict,
            mapper=map) -> None:
-    from gridjax import plots
-
     records = [_point_record(p) for p in points]
     results.write_json(out / "config.json", {"config": cfg.raw, "points": records})
     swept = sorted({path for p in points for path in p.values})
