@@ -304,13 +304,15 @@ def _jax_settings() -> dict:
     return {name: getattr(jax.config, name) for name in _JAX_SETTINGS}
 
 
-def _start_worker(cpus, messages, settings: dict) -> None:
+def _start_worker(cpus, messages, settings: dict, xla_flags: str) -> None:
     """A worker process's start: pinned to one core before JAX starts its backend, so XLA
     splits no operation across threads (on a batch of small per-lane operations that costs
     more than it gains: a 128-lane step ran in 36 us on one core against 68 us on two), and
-    with XLA's small loops emitted as one kernel (:data:`pool.SMALL_LOOPS_FLAG`)."""
+    with ``xla_flags`` (the ``XLA_FLAGS`` of the process that made the workers, not those
+    of a fork server started before) and XLA's small loops emitted as one kernel
+    (:data:`pool.SMALL_LOOPS_FLAG`)."""
     os.sched_setaffinity(0, {cpus.get()})
-    os.environ["XLA_FLAGS"] = pool.with_small_loops(os.environ.get("XLA_FLAGS", ""))
+    os.environ["XLA_FLAGS"] = pool.with_small_loops(xla_flags)
     for name, value in settings.items():
         jax.config.update(name, value)
     _worker.update(messages=messages, cache={})
@@ -361,7 +363,8 @@ class Workers:
                                 jax_persistent_cache_min_compile_time_secs=0.0)
             self.executor = concurrent.futures.ProcessPoolExecutor(
                 count, mp_context=context, initializer=_start_worker,
-                initargs=(self.cpus, self.messages, settings))
+                initargs=(self.cpus, self.messages, settings,
+                          os.environ.get("XLA_FLAGS", "")))  # now, not the fork server's
             # workers start now, while the first jobs are drawn (the first waits for the
             # fork server to import this module)
             self._starting = threading.Thread(target=lambda: [

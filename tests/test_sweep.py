@@ -15,7 +15,7 @@ import jax
 import numpy as np
 import pytest
 
-from gridjax import cli, metrics, results, sweep, thesis
+from gridjax import cli, metrics, pool, results, sweep, thesis
 
 ROOT = Path(__file__).parents[1]
 TINY = """
@@ -257,6 +257,15 @@ def test_a_free_worker_takes_the_longest_chunk_unless_another_is_compiling_it():
     assert choose({0: 7.9, 1: 5.5, 2: 7.0}) == 0
     assert choose({0: 5.0, 1: 5.0, 2: 5.0}, held={1}) == 1  # ties: its own program
     assert choose({}, compiling={0, 1, 2}) == 0
+
+
+def test_workers_take_the_xla_flags_of_the_process_that_makes_them(monkeypatch):
+    """Not those of the fork server they start from, which may have started before."""
+    sweep.Workers(1).close()  # the fork server runs, with the flags of before
+    monkeypatch.setenv("XLA_FLAGS", "--xla_cpu_enable_fast_math=false")
+    with sweep.Workers(1) as workers:
+        (flags,) = workers.map(os.getenv, ["XLA_FLAGS"])
+    assert flags.split() == ["--xla_cpu_enable_fast_math=false", pool.SMALL_LOOPS_FLAG]
 
 
 def test_workers_share_a_temporary_cache_unless_one_is_configured(monkeypatch):
