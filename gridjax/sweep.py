@@ -604,7 +604,7 @@ def _claim(out: Path, cfg: configs.Config) -> None:
 
 
 def _write(out: Path, cfg: configs.Config, points, steps, optimal, timing: dict,
-           mapper=map) -> None:
+           mapper: Callable) -> None:
     records = [_point_record(p) for p in points]
     results.write_json(out / "config.json", {"config": cfg.raw, "points": records})
     swept = sorted({path for p in points for path in p.values})
