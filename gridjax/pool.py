@@ -22,7 +22,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from gridjax import maps
+from gridjax import executables, maps
 from gridjax.agents import Agent
 from gridjax.env import EnvParams, may_be_dynamic
 from gridjax.trial import Lane, Trial, TrialResult
@@ -517,7 +517,7 @@ class _Reported:
     """A pool run from the host in segments, reporting progress after each to the
     :class:`reporting` sinks: the compiled loops hold no host callback, so XLA may emit
     them as one kernel (:data:`SMALL_LOOPS_FLAG`) and JAX may keep them in its persistent
-    compilation cache (sweep workers share what each compiled).
+    compilation cache.
 
     The pool's start, widest batch and hand-out (when it has more rows than lanes) are
     compiled ahead of time, for jobs shaped like ``jobs`` (or the first jobs run). While
@@ -528,37 +528,82 @@ class _Reported:
     (see :meth:`_remaining`), the seconds a lane-step took in the last segment and the
     seconds a width not compiled would take to compile. A short tail then stays wide, and
     a long one (trials stuck for all their episodes) narrows. ``compile_s`` counts every
-    compile's seconds."""
+    compile's seconds. With ``shared`` (:class:`executables.SharedExecutables`), processes
+    running the same program compile each piece once between them."""
 
-    def __init__(self, static: dict, jobs: Jobs = None):
+    def __init__(self, static: dict, jobs: Jobs = None,
+                 shared: executables.SharedExecutables | None = None):
         self.widths, self.n_episodes = static["widths"], static["n_episodes"]
         begin, segment, hand_out, result = (functools.partial(f, **static) for f in _PIECES)
         self.begin, self.hand_out = begin, hand_out
         self.pieces = {piece: f for i in range(len(self.widths)) for piece, f in (
             (("segment", i), functools.partial(segment, index=i)), (("result", i), result))}
+        self.shared = shared
         self.compile_s, self._lowering, self._narrow_compile_s = 0.0, None, 0.0
         if jobs is not None:
             self._compile(jobs)
 
     def _compile(self, jobs: Jobs) -> None:
-        """The start, the widest batch and the hand-out, compiled."""
+        """The start, the widest batch and the hand-out, compiled (or loaded from
+        ``shared``: of the pieces another process has claimed, this one compiles none, and
+        waits for them only once it has compiled those it claimed)."""
         started = time.perf_counter()
-        begin = self.begin.func.lower(jobs, jnp.int32(0), **self.begin.keywords)
-        self._lowering = (begin.out_info, jobs)
-        self.begin = begin.compile()
-        self.pieces["segment", 0] = self._lower(("segment", 0)).compile()
-        if self.widths[0] < jobs.key.shape[0]:
-            self.hand_out = self.hand_out.func.lower(
-                begin.out_info, jobs, jnp.int32(0), **self.hand_out.keywords).compile()
+        self._begin = self.begin.func.trace(jobs, jnp.int32(0), **self.begin.keywords)
+        self._lowering = (self._begin.out_info, jobs)
+        # the widest batch first, each claimed as the last is done: two processes
+        # beginning together split the widest batch from the rest
+        eager = [("segment", 0), ("begin", 0)] + (
+            [("hand_out", 0)] if self.widths[0] < jobs.key.shape[0] else [])
+        compile_s, claimed_elsewhere = 0.0, []
+        for piece in eager:
+            if self.shared is None or self.shared.claim(piece):
+                compile_s += self._keep(piece, *self._obtain(piece, claimed=True))
+            else:
+                claimed_elsewhere.append(piece)
+        for piece in claimed_elsewhere:
+            compile_s += self._keep(piece, *self._obtain(piece, claimed=False))
+        self.compile_s += time.perf_counter() - started
+        self._narrow_compile_s = NARROW_COMPILE_SHARE * compile_s
+
+    def _keep(self, piece: tuple, compiled, seconds: float) -> float:
+        """Keep ``piece`` compiled; returns ``seconds``."""
+        if piece[0] == "begin":
+            self.begin = compiled
+        elif piece[0] == "hand_out":
+            self.hand_out = compiled
+        else:
+            self.pieces[piece] = compiled
+        return seconds
+
+    def _obtain(self, piece: tuple, claimed: bool):
+        """``piece`` compiled here if ``claimed`` (then saved to ``shared``), else loaded
+        from ``shared`` once the process that claimed it has saved it (compiled here if it
+        gave up); and the seconds its compile took where it was compiled."""
+        if not claimed:
+            loaded = self.shared.load(piece)
+            if loaded is not None:
+                return loaded
+        started = time.perf_counter()
+        try:
+            compiled = self._lower(piece).compile()
+        except BaseException:
+            if self.shared is not None:
+                self.shared.give_up(piece)
+            raise
         seconds = time.perf_counter() - started
-        self.compile_s += seconds
-        self._narrow_compile_s = NARROW_COMPILE_SHARE * seconds
+        if self.shared is not None:
+            self.shared.save(piece, compiled, seconds)
+        return compiled, seconds
 
     def _lower(self, piece: tuple):
-        """``piece`` (a segment or the result at ``widths[index]``) lowered for the pool
-        gathered to that width."""
+        """``piece`` lowered: the start, the hand-out, or a segment or the result at
+        ``widths[index]``, for the pool gathered to that width."""
         pool, jobs = self._lowering
         name, index = piece
+        if name == "begin":
+            return self._begin.lower()
+        if name == "hand_out":
+            return self.hand_out.func.lower(pool, jobs, jnp.int32(0), **self.hand_out.keywords)
         if index:  # as gathered on the host
             lanes, job = jax.tree_util.tree_map(
                 lambda x: jax.ShapeDtypeStruct((self.widths[index],) + x.shape[1:], x.dtype),
@@ -572,15 +617,20 @@ class _Reported:
     def _compiled(self, piece: tuple) -> bool:
         return not isinstance(self.pieces[piece], functools.partial)
 
+    def _loadable(self, piece: tuple) -> bool:
+        """Whether ``piece`` is compiled, here or in ``shared``."""
+        return self._compiled(piece) or (self.shared is not None and self.shared.has(piece))
+
     def _piece(self, name: str, index: int):
-        """A segment or the result at ``widths[index]``, compiled now if it has not been
-        (a segment's seconds become the estimate for the next width)."""
+        """A segment or the result at ``widths[index]``, compiled now (or loaded) if it
+        has not been (a segment's compile seconds become the estimate for the next
+        width)."""
         piece = (name, index)
         if not self._compiled(piece):
             started = time.perf_counter()
-            self.pieces[piece] = self._lower(piece).compile()
-            seconds = time.perf_counter() - started
-            self.compile_s += seconds
+            claimed = self.shared is None or self.shared.claim(piece)
+            seconds = self._keep(piece, *self._obtain(piece, claimed))
+            self.compile_s += time.perf_counter() - started
             if name == "segment":
                 self._narrow_compile_s = seconds
         return self.pieces[piece]
@@ -633,7 +683,7 @@ class _Reported:
             candidates = range(index + 1, len(self.widths))
             plan = _plan(self._remaining(pool, busy), self.widths[index],
                          tuple(self.widths[i] for i in candidates), lane_step_s,
-                         tuple(0.0 if self._compiled(("segment", i)) else self._narrow_compile_s
+                         tuple(0.0 if self._loadable(("segment", i)) else self._narrow_compile_s
                                for i in candidates))
             holding = [width for width in plan if width >= busy.sum()]
             if holding:
@@ -699,15 +749,17 @@ def run_pool(jobs: Jobs, agent: Agent, n_episodes: int, height: int, width: int,
 
 
 def compile_pool(jobs: Jobs, agent: Agent, n_episodes: int, height: int, width: int, *,
-                 report: bool = False, **options):
+                 report: bool = False, shared: executables.SharedExecutables | None = None,
+                 **options):
     """:func:`run_pool` compiled ahead of time for jobs shaped like ``jobs``: returns
     ``(run, seconds)``, ``run(jobs, n_jobs)`` giving a :class:`PoolResult`. A reported
     pool is compiled in pieces, its narrower batches when a run first reaches them
-    (``run.compile_s`` counts all; see :class:`_Reported`)."""
+    (``run.compile_s`` counts all; see :class:`_Reported`), shared with other processes
+    through ``shared`` (for one program, these options and jobs of these shapes)."""
     start = time.perf_counter()
     static = _static(agent, n_episodes, height, width, jobs.key.shape[0], **options)
     if report:
-        run = _Reported(static, jobs)
+        run = _Reported(static, jobs, shared)
     else:
         compiled = _run_jit.lower(jobs, jnp.int32(0), **static).compile()
         run = lambda jobs, n_jobs: compiled(jobs, jnp.asarray(n_jobs, jnp.int32))

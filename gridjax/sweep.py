@@ -18,6 +18,7 @@ from __future__ import annotations
 import concurrent.futures
 import dataclasses
 import functools
+import hashlib
 import json
 import multiprocessing
 import os
@@ -35,7 +36,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from gridjax import config as configs
-from gridjax import maps, plots, pool, results
+from gridjax import executables, maps, plots, pool, results
 from gridjax.agents import Agent
 from gridjax.env import GridWorld
 
@@ -162,20 +163,24 @@ class _Program:
         return (self.points[0].signature, self.agent.capacities, self.cfg.episodes, rows,
                 self.options["lanes"], narrowest)
 
-    def compiled(self, jobs: pool.Jobs, cache: dict):
+    def compiled(self, jobs: pool.Jobs, cache: dict, shared: Path | None = None):
         """The compiled pool for chunks of jobs shaped like ``jobs``, and the seconds spent
-        compiling it (0 when already compiled)."""
+        compiling it (0 when already compiled); its pieces shared with other processes
+        under ``shared`` (see :class:`executables.SharedExecutables`), where given."""
         height, width = self.points[0].size
         env = self.points[0].env
         key = self.key(jobs.key.shape[0])
         narrowest = key[-1]
         if key in cache:
             return cache[key], 0.0
+        if shared is not None:
+            digest = hashlib.sha256(repr(key).encode()).hexdigest()[:24]
+            shared = executables.SharedExecutables(shared / digest)
         cache[key], seconds = pool.compile_pool(
             jobs, self.agent, self.cfg.episodes, height, width,
             dynamic=self.points[0].signature[-1], generator=env["generator"],
             max_attempts=env["max_attempts"], report=True, lanes=self.options["lanes"],
-            narrowest=narrowest)
+            narrowest=narrowest, shared=shared)
         return cache[key], seconds
 
 
@@ -270,15 +275,17 @@ def _draw(task: _Task, programs: list[_Program], cache: dict, seconds: dict) -> 
     return dataclasses.replace(task, drawn=(jobs, optimal))
 
 
-def _run_task(task: _Task, sink: Callable, cache: dict) -> tuple[dict, float]:
-    """Run one chunk and save it: returns what was saved and the seconds spent compiling."""
+def _run_task(task: _Task, sink: Callable, cache: dict,
+              shared: Path | None = None) -> tuple[dict, float]:
+    """Run one chunk and save it (its program's pieces shared under ``shared``, see
+    :meth:`_Program.compiled`): returns what was saved and the seconds spent compiling."""
     cfg = configs.from_dict(task.raw)
     points = [p for p in cfg.points(task.kept) if p.group in task.groups]
     program = _programs(points, cfg, task.options)[task.program]
     chunks = program.chunks(task.alone)
     chunk = chunks[task.chunk]
     jobs, optimal = task.drawn
-    run_chunk, seconds = program.compiled(jobs, cache)
+    run_chunk, seconds = program.compiled(jobs, cache, shared)
     began, compiled_before = time.perf_counter(), run_chunk.compile_s
     with pool.reporting(sink):
         result = jax.tree_util.tree_map(np.asarray, run_chunk(jobs, len(chunk)))
@@ -304,18 +311,19 @@ def _jax_settings() -> dict:
     return {name: getattr(jax.config, name) for name in _JAX_SETTINGS}
 
 
-def _start_worker(cpus, messages, settings: dict, xla_flags: str) -> None:
+def _start_worker(cpus, messages, settings: dict, xla_flags: str, shared: str) -> None:
     """A worker process's start: pinned to one core before JAX starts its backend, so XLA
     splits no operation across threads (on a batch of small per-lane operations that costs
     more than it gains: a 128-lane step ran in 36 us on one core against 68 us on two), and
     with ``xla_flags`` (the ``XLA_FLAGS`` of the process that made the workers, not those
     of a fork server started before) and XLA's small loops emitted as one kernel
-    (:data:`pool.SMALL_LOOPS_FLAG`)."""
+    (:data:`pool.SMALL_LOOPS_FLAG`); the workers share compiled pieces under ``shared``.
+    """
     os.sched_setaffinity(0, {cpus.get()})
     os.environ["XLA_FLAGS"] = pool.with_small_loops(xla_flags)
     for name, value in settings.items():
         jax.config.update(name, value)
-    _worker.update(messages=messages, cache={})
+    _worker.update(messages=messages, cache={}, shared=Path(shared))
 
 
 def _peak_rss_mb() -> float:
@@ -325,7 +333,7 @@ def _peak_rss_mb() -> float:
 
 def _work(task: _Task) -> tuple[dict, float, int, float]:
     sink = lambda finished, steps: _worker["messages"].put((task.path, finished, steps))
-    saved, seconds = _run_task(task, sink, _worker["cache"])
+    saved, seconds = _run_task(task, sink, _worker["cache"], _worker["shared"])
     return saved, seconds, os.getpid(), _peak_rss_mb()
 
 
@@ -338,9 +346,10 @@ class Workers:
     """Where chunks run: in this process (``count=0``) or in ``count`` worker processes,
     one core each. Each keeps the programs it compiled, so sweeps run one after another
     with ``with Workers(n) as workers: run(cfg, workers=workers)`` compile each once.
-    Workers share what they compile through JAX's persistent compilation cache: the one
-    configured (``jax_compilation_cache_dir``; the CLI's keeps programs between runs), or
-    else a temporary one, removed at :meth:`close`."""
+    Workers share what they compile as executables in a temporary directory, ``shared``,
+    removed at :meth:`close` (see :class:`executables.SharedExecutables`); they take this
+    process's JAX settings, JAX's persistent compilation cache among them where one is
+    configured (``jax_compilation_cache_dir``; the CLI's keeps programs between runs)."""
 
     def __init__(self, count: int | None = None):
         count = default_workers() if count is None else count
@@ -356,15 +365,13 @@ class Workers:
             self.cpus, self.messages = context.Queue(), context.Queue()
             for i in range(count):
                 self.cpus.put(cpus[i % len(cpus)])
-            self.settings = settings = _jax_settings()
-            if not settings["jax_compilation_cache_dir"]:
-                self.shared = tempfile.mkdtemp(prefix="gridjax-xla-")
-                settings.update(jax_compilation_cache_dir=self.shared,
-                                jax_persistent_cache_min_compile_time_secs=0.0)
+            self.settings = _jax_settings()
+            self.shared = tempfile.mkdtemp(prefix="gridjax-executables-")
             self.executor = concurrent.futures.ProcessPoolExecutor(
                 count, mp_context=context, initializer=_start_worker,
-                initargs=(self.cpus, self.messages, settings,
-                          os.environ.get("XLA_FLAGS", "")))  # now, not the fork server's
+                initargs=(self.cpus, self.messages, self.settings,
+                          os.environ.get("XLA_FLAGS", ""),  # now, not the fork server's
+                          self.shared))
             # workers start now, while the first jobs are drawn (the first waits for the
             # fork server to import this module)
             self._starting = threading.Thread(target=lambda: [
@@ -454,7 +461,7 @@ def _longest(waiting: list[_Task], seconds: dict, held: set, compiling: set) -> 
     whose chunks has ended (its length unknown), else of the most ``seconds`` its first
     chunk ran; ties to a program ``held`` (compiled by this worker), then in the order
     dealt. A program another worker is ``compiling`` comes last: started now, it would
-    compile twice, not load from the shared cache."""
+    wait for the pieces the other has claimed."""
     return min(range(len(waiting)), key=lambda i: (
         waiting[i].program in compiling, -seconds.get(waiting[i].program, np.inf),
         waiting[i].program not in held, i))
@@ -556,7 +563,7 @@ def run(cfg: configs.Config, out=None, *, on_progress: Callable | None = None,
 def _dealt(tasks: list, keys: list) -> list:
     """``tasks`` with the first chunk of each compiled program (``keys``) first, then the
     second of each, and so on: workers starting side by side then compile different
-    programs, and take the others' from the shared cache (see :class:`Workers`)."""
+    programs, and load the others' compiled pieces (see :class:`Workers`)."""
     count: dict = {}
     rank = []
     for key in keys:

@@ -9,7 +9,7 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from gridjax import agents, maps, pool
+from gridjax import agents, executables, maps, pool
 from gridjax.env import EnvParams
 from gridjax.trial import Trial
 
@@ -140,6 +140,41 @@ def test_a_reported_pool_goes_to_the_narrowest_width_that_holds_its_busy_lanes(m
                 if not isinstance(f, functools.partial)}
     assert compiled == {("segment", 0), ("segment", 2), ("result", 2)}
     assert run.compile_s > seconds
+
+
+def test_pools_sharing_executables_compile_each_piece_once(tmp_path, monkeypatch):
+    """Two runs of one program sharing its pieces, as sweep workers do: the second lowers
+    none of the pieces the first compiled (its start, widest batch, hand-out, narrower
+    batches) and gives the same steps; a piece whose claimer gave up is compiled by the
+    one that waited for it."""
+    monkeypatch.setattr(pool, "NARROW_COMPILE_SHARE", 0.0)
+    monkeypatch.setattr(pool, "REPORT_EVERY", 4)
+    rows = jobs(16)
+    compile_ = lambda shared: pool.compile_pool(
+        rows, AGENT, EPISODES, 8, 8, dynamic=False, lanes=8, narrowest=1, report=True,
+        shared=executables.SharedExecutables(shared))[0]
+    lowered = []
+    lower = pool._Reported._lower
+    monkeypatch.setattr(pool._Reported, "_lower",
+                        lambda self, piece: lowered.append(piece) or lower(self, piece))
+    first = compile_(tmp_path / "program")
+    expected = first(rows, 9)
+    compiled_first = set(lowered)
+    assert {("segment", 0), ("begin", 0), ("hand_out", 0)} <= compiled_first
+    assert any(name == "segment" and index for name, index in compiled_first)  # narrowed
+    lowered.clear()
+    second = compile_(tmp_path / "program")
+    result = second(rows, 9)
+    assert compiled_first.isdisjoint(lowered) and second.compile_s < first.compile_s
+    np.testing.assert_array_equal(np.asarray(result.steps), np.asarray(expected.steps))
+    assert int(result.useful_steps) == int(expected.useful_steps)
+    lowered.clear()
+    given_up = executables.SharedExecutables(tmp_path / "given up")
+    assert given_up.claim(("begin", 0))
+    given_up.give_up(("begin", 0))
+    third = compile_(tmp_path / "given up")
+    assert ("begin", 0) in lowered
+    np.testing.assert_array_equal(np.asarray(third(rows, 9).steps), np.asarray(expected.steps))
 
 
 def test_a_reported_pool_with_a_short_tail_stays_wide():

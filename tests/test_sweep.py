@@ -268,16 +268,13 @@ def test_workers_take_the_xla_flags_of_the_process_that_makes_them(monkeypatch):
     assert flags.split() == ["--xla_cpu_enable_fast_math=false", pool.SMALL_LOOPS_FLAG]
 
 
-def test_workers_share_a_temporary_cache_unless_one_is_configured(monkeypatch):
-    """Workers share the cache configured, else a temporary one, removed when they close."""
+def test_workers_share_executables_in_a_temporary_directory_and_take_the_cache_configured():
+    """What workers compile they share in a temporary directory, removed when they close;
+    JAX's persistent cache, where configured, is theirs too."""
     with sweep.Workers(1) as workers:  # the tests' session cache
         assert workers.settings["jax_compilation_cache_dir"] == jax.config.jax_compilation_cache_dir
-        assert workers.shared is None
-    settings = sweep._jax_settings() | {"jax_compilation_cache_dir": None}
-    monkeypatch.setattr(sweep, "_jax_settings", lambda: dict(settings))
-    with sweep.Workers(1) as workers:
         shared = Path(workers.shared)
-        assert workers.settings["jax_compilation_cache_dir"] == str(shared) and shared.is_dir()
+        assert shared.is_dir()
     assert not shared.exists()
 
 

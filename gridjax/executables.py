@@ -1,0 +1,73 @@
+"""Compiled programs shared between the processes of one machine as serialized executables
+(sweep workers running chunks of one pool program, see :class:`gridjax.pool._Reported`).
+
+The first process to need a piece claims it and compiles it; the others wait until it is
+saved and load it. Loading Table 6.1's start and widest batch takes 0.15 s on one core,
+against 1.1-1.3 s to lower them again and find them in JAX's persistent compilation
+cache; and two processes that begin the same program together compile its pieces between
+them. An executable is valid only for the machine and the JAX that made it: a directory of
+them lives as long as its processes (see :class:`gridjax.sweep.Workers`).
+"""
+
+from __future__ import annotations
+
+import os
+import pickle
+import time
+from pathlib import Path
+
+from jax.experimental import serialize_executable
+
+WAIT_S = 600.0
+"""Seconds a process waits for a piece another claimed before compiling it itself (a
+process that fails to compile a piece says so at once)."""
+POLL_S = 0.005
+
+
+class SharedExecutables:
+    """The pieces of one program, as files in ``directory``: ``<piece>.claim`` (a process
+    compiles it), ``<piece>.exe`` (the executable and its compile seconds) or
+    ``<piece>.failed``. A piece is a (name, index) pair."""
+
+    def __init__(self, directory):
+        self.directory = Path(directory)
+        self.directory.mkdir(parents=True, exist_ok=True)
+
+    def _path(self, piece: tuple, suffix: str) -> Path:
+        name, index = piece
+        return self.directory / f"{name}-{index}{suffix}"
+
+    def claim(self, piece: tuple) -> bool:
+        """Whether this process is the first to claim ``piece`` (it must then :meth:`save`
+        it or :meth:`give_up`)."""
+        try:
+            os.close(os.open(self._path(piece, ".claim"), os.O_CREAT | os.O_EXCL | os.O_WRONLY))
+        except FileExistsError:
+            return False
+        return True
+
+    def has(self, piece: tuple) -> bool:
+        """Whether ``piece`` is saved, to load at once."""
+        return self._path(piece, ".exe").exists()
+
+    def save(self, piece: tuple, compiled, seconds: float) -> None:
+        """``compiled`` (a ``jax.stages.Compiled``) and the seconds its compile took."""
+        payload = pickle.dumps((serialize_executable.serialize(compiled), seconds))
+        partial = self._path(piece, f".{os.getpid()}.partial")
+        partial.write_bytes(payload)
+        os.replace(partial, self._path(piece, ".exe"))  # whole or not at all
+
+    def give_up(self, piece: tuple) -> None:
+        """Say that this process, which claimed ``piece``, will not save it."""
+        self._path(piece, ".failed").touch()
+
+    def load(self, piece: tuple, wait_s: float = WAIT_S):
+        """``(compiled, seconds)`` once ``piece`` is saved, or ``None`` if the process that
+        claimed it gave up or ``wait_s`` passed first."""
+        path, deadline = self._path(piece, ".exe"), time.monotonic() + wait_s
+        while not path.exists():
+            if self._path(piece, ".failed").exists() or time.monotonic() > deadline:
+                return None
+            time.sleep(POLL_S)
+        serialized, seconds = pickle.loads(path.read_bytes())
+        return serialize_executable.deserialize_and_load(*serialized), seconds

@@ -1,0 +1,39 @@
+"""Compiled pieces shared between processes: one process claims a piece, the others wait
+for it and load it, or compile it themselves if the claimer gave up."""
+
+import threading
+import time
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from gridjax import executables
+
+DOUBLE = jax.jit(lambda x: 2 * x)
+
+
+def test_a_piece_is_claimed_once_and_loaded_once_saved(tmp_path):
+    shared = executables.SharedExecutables(tmp_path / "program")
+    piece = ("segment", 1)
+    assert shared.claim(piece) and not shared.claim(piece)
+    assert not shared.has(piece)
+    compiled = DOUBLE.lower(jnp.zeros(3)).compile()
+    saving = threading.Timer(0.2, shared.save, (piece, compiled, 1.5))
+    started = time.monotonic()
+    saving.start()
+    loaded, seconds = shared.load(piece)  # waits for the claimer
+    assert time.monotonic() - started >= 0.2 and shared.has(piece) and seconds == 1.5
+    np.testing.assert_array_equal(loaded(jnp.arange(3.0)), [0.0, 2.0, 4.0])
+    assert list(tmp_path.glob("program/*.partial")) == []
+
+
+def test_a_piece_whose_claimer_gave_up_or_never_came_is_not_waited_for(tmp_path):
+    shared = executables.SharedExecutables(tmp_path)
+    assert shared.claim(("begin", 0))
+    shared.give_up(("begin", 0))
+    started = time.monotonic()
+    assert shared.load(("begin", 0)) is None
+    assert shared.claim(("result", 0))
+    assert shared.load(("result", 0), wait_s=0.05) is None
+    assert time.monotonic() - started < 5
