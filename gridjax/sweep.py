@@ -317,8 +317,7 @@ def _start_worker(cpus, messages, settings: dict, xla_flags: str, shared: str) -
     more than it gains: a 128-lane step ran in 36 us on one core against 68 us on two), and
     with ``xla_flags`` (the ``XLA_FLAGS`` of the process that made the workers, not those
     of a fork server started before) and XLA's small loops emitted as one kernel
-    (:data:`pool.SMALL_LOOPS_FLAG`); the workers share compiled pieces under ``shared``.
-    """
+    (:data:`pool.SMALL_LOOPS_FLAG`); the workers share compiled pieces under ``shared``."""
     os.sched_setaffinity(0, {cpus.get()})
     os.environ["XLA_FLAGS"] = pool.with_small_loops(xla_flags)
     for name, value in settings.items():
