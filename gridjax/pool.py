@@ -548,8 +548,8 @@ class _Reported:
         ``shared``: of the pieces another process has claimed, this one compiles none, and
         waits for them only once it has compiled those it claimed)."""
         started = time.perf_counter()
-        self._begin = self.begin.func.trace(jobs, jnp.int32(0), **self.begin.keywords)
-        self._lowering = (self._begin.out_info, jobs)
+        self._traced_begin = self.begin.func.trace(jobs, jnp.int32(0), **self.begin.keywords)
+        self._lowering = (self._traced_begin.out_info, jobs)
         # the widest batch first, each claimed as the last is done: two processes
         # beginning together split the widest batch from the rest
         eager = [("segment", 0), ("begin", 0)] + (
@@ -601,7 +601,7 @@ class _Reported:
         pool, jobs = self._lowering
         name, index = piece
         if name == "begin":
-            return self._begin.lower()
+            return self._traced_begin.lower()
         if name == "hand_out":
             return self.hand_out.func.lower(pool, jobs, jnp.int32(0), **self.hand_out.keywords)
         if index:  # as gathered on the host
