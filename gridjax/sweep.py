@@ -424,17 +424,19 @@ class Workers:
         seconds: dict[int, float] = {}  # a program's run seconds, from its first chunk
         held: dict[int, set] = {}  # the programs each worker has run
         reported: set[str] = set()  # chunks that reported progress: compiled
+        ended: set[str] = set()  # chunks whose result came
         while running:
             undrawn = next((i for i, task in enumerate(waiting) if task.drawn is None), None)
             finished, _ = concurrent.futures.wait(
                 running, timeout=0.25 if undrawn is None else 0,
                 return_when=concurrent.futures.FIRST_COMPLETED)
-            self._drain(report, reported)
+            self._drain(report, reported, ended)
             if not finished and undrawn is not None:
                 waiting[undrawn] = draw(waiting[undrawn])
             for future in finished:
                 task = running.pop(future)
                 saved, compile_s, worker, peak_rss_mb = future.result()
+                ended.add(task.path)
                 seconds.setdefault(task.program, float(saved["seconds"]))
                 held.setdefault(worker, set()).add(task.program)
                 if waiting:  # to the worker now free: the only one not busy
@@ -444,14 +446,18 @@ class Workers:
                     self.executor.submit(plots.prepare)
                 yield task, saved, compile_s, worker, peak_rss_mb
 
-    def _drain(self, report: Callable, reported: set) -> None:
+    def _drain(self, report: Callable, reported: set, ended: set) -> None:
+        """The workers' progress messages passed to ``report``, but those of chunks that
+        have ``ended``: a chunk's last message can come after its result, and would count
+        the chunk twice."""
         while True:
             try:
                 message = self.messages.get_nowait()
             except queue.Empty:
                 return
-            reported.add(message[0])
-            report(*message)
+            if message[0] not in ended:
+                reported.add(message[0])
+                report(*message)
 
 
 def _longest(waiting: list[_Task], seconds: dict, held: set, compiling: set) -> int:

@@ -4,6 +4,7 @@ validate, resume after SIGKILL, atomic writes and bad input."""
 import csv
 import json
 import os
+import queue
 import shutil
 import signal
 import subprocess
@@ -257,6 +258,18 @@ def test_a_free_worker_takes_the_longest_chunk_unless_another_is_compiling_it():
     assert choose({0: 7.9, 1: 5.5, 2: 7.0}) == 0
     assert choose({0: 5.0, 1: 5.0, 2: 5.0}, held={1}) == 1  # ties: its own program
     assert choose({}, compiling={0, 1, 2}) == 0
+
+
+def test_progress_that_comes_after_its_chunks_result_is_dropped():
+    """A chunk's last progress message can come after its result: counted, it would count
+    the chunk twice."""
+    workers = sweep.Workers(0)
+    workers.messages = queue.Queue()
+    for message in [("ended.npz", 30, 9000), ("running.npz", 10, 2500)]:
+        workers.messages.put(message)
+    seen, reported = [], set()
+    workers._drain(lambda *message: seen.append(message), reported, ended={"ended.npz"})
+    assert seen == [("running.npz", 10, 2500)] and reported == {"running.npz"}
 
 
 def test_workers_take_the_xla_flags_of_the_process_that_makes_them(monkeypatch):
