@@ -557,16 +557,32 @@ class _Reported:
         compile_s, claimed_elsewhere = 0.0, []
         for piece in eager:
             if self.shared is None or self.shared.claim(piece):
-                compile_s += self._keep(piece, *self._obtain(piece, claimed=True))
+                compile_s += self._obtain(piece, claimed=True)
             else:
                 claimed_elsewhere.append(piece)
         for piece in claimed_elsewhere:
-            compile_s += self._keep(piece, *self._obtain(piece, claimed=False))
+            compile_s += self._obtain(piece, claimed=False)
         self.compile_s += time.perf_counter() - started
         self._narrow_compile_s = NARROW_COMPILE_SHARE * compile_s
 
-    def _keep(self, piece: tuple, compiled, seconds: float) -> float:
-        """Keep ``piece`` compiled; returns ``seconds``."""
+    def _obtain(self, piece: tuple, claimed: bool) -> float:
+        """``piece`` compiled here if ``claimed`` (then saved to ``shared``), else loaded
+        from ``shared`` once the process that claimed it has saved it (compiled here if it
+        gave up), and kept; returns the seconds its compile took where it was compiled."""
+        loaded = None if claimed else self.shared.load(piece)
+        if loaded is not None:
+            compiled, seconds = loaded
+        else:
+            started = time.perf_counter()
+            try:
+                compiled = self._lower(piece).compile()
+            except BaseException:
+                if self.shared is not None:
+                    self.shared.give_up(piece)
+                raise
+            seconds = time.perf_counter() - started
+            if self.shared is not None:
+                self.shared.save(piece, compiled, seconds)
         if piece[0] == "begin":
             self.begin = compiled
         elif piece[0] == "hand_out":
@@ -574,26 +590,6 @@ class _Reported:
         else:
             self.pieces[piece] = compiled
         return seconds
-
-    def _obtain(self, piece: tuple, claimed: bool):
-        """``piece`` compiled here if ``claimed`` (then saved to ``shared``), else loaded
-        from ``shared`` once the process that claimed it has saved it (compiled here if it
-        gave up); and the seconds its compile took where it was compiled."""
-        if not claimed:
-            loaded = self.shared.load(piece)
-            if loaded is not None:
-                return loaded
-        started = time.perf_counter()
-        try:
-            compiled = self._lower(piece).compile()
-        except BaseException:
-            if self.shared is not None:
-                self.shared.give_up(piece)
-            raise
-        seconds = time.perf_counter() - started
-        if self.shared is not None:
-            self.shared.save(piece, compiled, seconds)
-        return compiled, seconds
 
     def _lower(self, piece: tuple):
         """``piece`` lowered: the start, the hand-out, or a segment or the result at
@@ -628,8 +624,7 @@ class _Reported:
         piece = (name, index)
         if not self._compiled(piece):
             started = time.perf_counter()
-            claimed = self.shared is None or self.shared.claim(piece)
-            seconds = self._keep(piece, *self._obtain(piece, claimed))
+            seconds = self._obtain(piece, self.shared is None or self.shared.claim(piece))
             self.compile_s += time.perf_counter() - started
             if name == "segment":
                 self._narrow_compile_s = seconds

@@ -163,19 +163,20 @@ class _Program:
         return (self.points[0].signature, self.agent.capacities, self.cfg.episodes, rows,
                 self.options["lanes"], narrowest)
 
-    def compiled(self, jobs: pool.Jobs, cache: dict, shared: Path | None = None):
+    def compiled(self, jobs: pool.Jobs, cache: dict, shared_dir: Path | None = None):
         """The compiled pool for chunks of jobs shaped like ``jobs``, and the seconds spent
         compiling it (0 when already compiled); its pieces shared with other processes
-        under ``shared`` (see :class:`executables.SharedExecutables`), where given."""
+        under ``shared_dir`` (see :class:`executables.SharedExecutables`), where given."""
         height, width = self.points[0].size
         env = self.points[0].env
         key = self.key(jobs.key.shape[0])
         narrowest = key[-1]
         if key in cache:
             return cache[key], 0.0
-        if shared is not None:
+        shared = None
+        if shared_dir is not None:
             digest = hashlib.sha256(repr(key).encode()).hexdigest()[:24]
-            shared = executables.SharedExecutables(shared / digest)
+            shared = executables.SharedExecutables(shared_dir / digest)
         cache[key], seconds = pool.compile_pool(
             jobs, self.agent, self.cfg.episodes, height, width,
             dynamic=self.points[0].signature[-1], generator=env["generator"],
