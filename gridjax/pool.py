@@ -13,6 +13,7 @@ parameters), never on the lane that ran it, the lane count or the pool's size.
 from __future__ import annotations
 
 import functools
+import heapq
 import itertools
 import os
 import time
@@ -341,15 +342,14 @@ class _Program:
 
     def going(self, pool: _Pool, n_jobs, narrower: int, wait_for=None):
         """Whether a batch goes on: jobs are left, or more lanes are busy than
-        ``narrower`` (the next width; 0: none). With ``wait_for`` (traced; jobs are handed
-        out between segments), while jobs are left only until that many lanes are free to
-        take them (at most the jobs left; see :func:`hand_out_at`)."""
-        left = n_jobs - pool.next_job
+        ``narrower`` (the next width; 0: none). With ``wait_for`` (traced; the host hands
+        out jobs, or lanes it holds, between segments): if above 0, only until that many
+        lanes are free to take them (see :func:`hand_out_at`), else while more lanes are
+        busy than ``narrower``."""
         if wait_for is not None:
             free = (pool.job < 0).sum(dtype=jnp.int32)
-            return jnp.where(left > 0, free < jnp.minimum(wait_for, left),
-                             self.busy(pool).sum() > narrower)
-        return (left > 0) | (self.busy(pool).sum() > narrower)
+            return jnp.where(wait_for > 0, free < wait_for, self.busy(pool).sum() > narrower)
+        return (n_jobs > pool.next_job) | (self.busy(pool).sum() > narrower)
 
     def run_width(self, pool: _Pool, jobs: Jobs, n_jobs, widths: tuple, index: int,
                   narrower, iterations=None, wait_for=None) -> _Pool:
@@ -359,7 +359,7 @@ class _Program:
         starts; nor does the widest batch's given ``wait_for`` (jobs are handed out between
         segments): it stops for :meth:`hand_out` instead."""
         hand_out = self.hands_out and index == 0
-        going = lambda p: self.going(p, n_jobs, narrower, wait_for if hand_out else None)
+        going = lambda p: self.going(p, n_jobs, narrower, wait_for)
         if iterations is not None:
             end = pool.clock + iterations * STEPS_PER_ITERATION
             going = lambda p, go=going: go(p) & (p.clock < end)
@@ -424,9 +424,9 @@ def _begin(jobs: Jobs, n_jobs, **static) -> _Pool:
 
 def _segment(pool: _Pool, jobs: Jobs, n_jobs, narrower, wait_for, index: int, **static):
     """At most :data:`REPORT_EVERY` iterations at ``widths[index]`` (more for a narrower
-    batch, whose iterations are quicker), until no jobs are left and at most ``narrower``
-    lanes are busy, or ``wait_for`` lanes are free to take jobs: the pool, the jobs done,
-    and which lanes are busy."""
+    batch, whose iterations are quicker), until at most ``narrower`` lanes are busy, or,
+    if ``wait_for`` is above 0, that many lanes are free to take jobs or held lanes: the
+    pool, the jobs done, and which lanes are busy."""
     program = _program(jobs.key.shape[0], **static)
     widths = static["widths"]
     iterations = REPORT_EVERY * max(1, widths[0] // widths[index])
@@ -465,17 +465,86 @@ def _rows_on_host(x, rows):
     return np.asarray(x)[rows]
 
 
-def _narrow_on_host(pool: _Pool, narrower: int, n_episodes: int) -> _Pool:
-    """:meth:`_Program.narrow` in NumPy, between two pieces of a :class:`_Reported` pool:
-    nothing to compile (as a piece, 0.4-0.5 s each)."""
+def _set_rows_on_host(x, rows, values):
+    """``x`` with ``x[rows] = values``, in NumPy (a key array through its data)."""
+    if jax.dtypes.issubdtype(x.dtype, jax.dtypes.prng_key):
+        data = np.array(jax.random.key_data(x))
+        data[rows] = np.asarray(jax.random.key_data(values))
+        return jax.random.wrap_key_data(data, impl=jax.random.key_impl(x))
+    x = np.array(x)
+    x[rows] = values
+    return x
+
+
+class _Held(NamedTuple):
+    """Busy lanes a narrower batch had no room for, held on the host (their rows) until
+    lanes of the batch come free: ``job`` int32[k], ``lanes`` leaves [k, ...]."""
+    lanes: Lane
+    job: np.ndarray
+
+
+def _narrow_on_host(pool: _Pool, narrower: int, n_episodes: int,
+                    remaining=None) -> tuple[_Pool, _Held | None]:
+    """:meth:`_Program.narrow` in NumPy, between two pieces of a :class:`_Reported` pool
+    (nothing to compile; as a piece, 0.4-0.5 s each); busy lanes beyond ``narrower``, those
+    with the fewest ``remaining`` steps (one per busy lane), are held (else ``None``)."""
     job = np.asarray(pool.job)
     busy = np.flatnonzero(job >= 0)
+    held = None
+    if busy.size > narrower:
+        longest_first = busy[np.argsort(-np.asarray(remaining), kind="stable")]
+        busy, rest = np.sort(longest_first[:narrower]), longest_first[narrower:]
+        held = _Held(jax.tree_util.tree_map(lambda x: _rows_on_host(x, rest), pool.lanes),
+                     job[rest])
     keep = np.pad(busy, (0, narrower - busy.size))
     live = np.arange(narrower) < busy.size
     lanes = jax.tree_util.tree_map(lambda x: _rows_on_host(x, keep), pool.lanes)
     lanes = lanes._replace(episode=np.where(live, lanes.episode, n_episodes),
                            waiting=lanes.waiting & live)
-    return pool._replace(lanes=lanes, job=np.where(live, job[keep], -1).astype(job.dtype))
+    return (pool._replace(lanes=lanes, job=np.where(live, job[keep], -1).astype(job.dtype)),
+            held)
+
+
+def _resume_on_host(pool: _Pool, held: _Held) -> tuple[_Pool, _Held | None]:
+    """Held lanes put back into the pool's free lanes, as many as are free; those left
+    (else ``None``)."""
+    job = np.array(pool.job)
+    free = np.flatnonzero(job < 0)[:held.job.size]
+    n = free.size
+    job[free] = held.job[:n]
+    lanes = jax.tree_util.tree_map(lambda x, rows: _set_rows_on_host(x, free, rows[:n]),
+                                   pool.lanes, held.lanes)
+    rest = None if n == held.job.size else _Held(
+        jax.tree_util.tree_map(lambda rows: rows[n:], held.lanes), held.job[n:])
+    return pool._replace(lanes=lanes, job=job), rest
+
+
+HELD_SHARE = 4
+"""A narrower batch holds at most one busy lane in ``HELD_SHARE`` of its width on the
+host (see :func:`holds`)."""
+
+
+def holds(remaining, width: int) -> bool:
+    """Whether a batch of ``width`` lanes can take busy lanes with ``remaining`` steps left
+    (estimates), more than ``width`` of them, by holding the shortest on the host (at most
+    ``width // HELD_SHARE``) until lanes come free: each held lane, the longest first,
+    taking the lane that frees first, ends before the longest lane does. A batch then
+    narrows as soon as it holds its busy lanes, where it would otherwise step at its
+    width until their trials end (Table 6.1's γ = 0.1 row: 100 lanes stepped 1.6 s with
+    33-40 busy before 32 lanes took them)."""
+    left = np.sort(np.asarray(remaining, float))[::-1]
+    if left.size <= width:
+        return True
+    if left.size - width > width // HELD_SHARE:
+        return False
+    ends = list(left[:width])
+    heapq.heapify(ends)
+    for steps in left[width:]:
+        end = heapq.heappop(ends) + steps
+        if end > left[0]:
+            return False
+        heapq.heappush(ends, end)
+    return True
 
 
 NARROW_COMPILE_SHARE = 0.45
@@ -523,7 +592,8 @@ class _Reported:
     compiled ahead of time, for jobs shaped like ``jobs`` (or the first jobs run). While
     jobs are left, free lanes take them between segments (:func:`hand_out_at`). When no
     jobs are left, the busy lanes may go on, gathered on the host, at a narrower width
-    that holds them, compiled when first reached: after each segment, the pool takes the
+    that holds them (with a few of the shortest held on the host until lanes come free,
+    see :func:`holds`), compiled when first reached: after each segment, the pool takes the
     widths that finish soonest (:func:`_plan`), from what each busy lane's trial has left
     (see :meth:`_remaining`), the seconds a lane-step took in the last segment and the
     seconds a width not compiled would take to compile. A short tail then stays wide, and
@@ -631,24 +701,27 @@ class _Reported:
         return self.pieces[piece]
 
     def _remaining(self, pool: _Pool, busy) -> np.ndarray:
-        """Steps each busy lane's trial has left, estimated: the episodes left times the
-        mean of its last :data:`RECENT_EPISODES` episodes, or its current episode's steps
-        so far if more (at least one)."""
+        """Steps each busy lane's trial has left, estimated: for the current episode, the
+        mean of its last :data:`RECENT_EPISODES` episodes or its steps so far if more, and
+        that mean for each episode after it (at least one step each). A long current
+        episode of a trial that has learnt is its own: counted for every episode left, it
+        made Table 6.1's 88-slot chunks take the tails of learnt trials for stuck ones."""
         episode = np.asarray(pool.lanes.episode)[busy]
         steps = np.asarray(pool.lanes.steps)[busy]
         column = np.arange(steps.shape[1])
         recent = (column < episode[:, None]) & (column >= episode[:, None] - RECENT_EPISODES)
-        mean = (steps * recent).sum(1) / np.maximum(recent.sum(1), 1)
+        mean = np.maximum((steps * recent).sum(1) / np.maximum(recent.sum(1), 1), 1)
         current = np.asarray(pool.lanes.env.time)[busy]
-        return (self.n_episodes - episode) * np.maximum(np.maximum(mean, current), 1)
+        return np.maximum(mean, current) + (self.n_episodes - episode - 1) * mean
 
     def __call__(self, jobs: Jobs, n_jobs) -> PoolResult:
         check_range("n_jobs", n_jobs, 0, jobs.key.shape[0], integer=True)
         if self._lowering is None:
             self._compile(jobs)
-        n_jobs = jnp.asarray(n_jobs, jnp.int32)
+        n_jobs, total = jnp.asarray(n_jobs, jnp.int32), int(n_jobs)
         pool = self.begin(jobs, n_jobs)
-        lane_steps, index, lane_step_s, wait_for, reported = 0.0, 0, 0.0, 1, 0
+        lane_steps, index, lane_step_s, reported, held = 0.0, 0, 0.0, 0, None
+        wait_for = int(total > self.widths[0])  # jobs left
         narrower = (self.widths + (0,))[1]  # while jobs are left
         while True:
             segment, clock = self._piece("segment", index), int(pool.clock)
@@ -659,32 +732,48 @@ class _Reported:
             lane_steps += ran * self.widths[index]
             if ran:
                 lane_step_s = (time.perf_counter() - started) / (ran * self.widths[index])
-            busy = np.asarray(busy)
+            busy, done = np.asarray(busy), int(done) - (0 if held is None else held.job.size)
             # segments that stop for a hand-out are shorter: report as often as before
             if not busy.any() or clock + ran - reported >= REPORT_EVERY * STEPS_PER_ITERATION:
                 _report(done, pool.useful_steps)
                 reported = clock + ran
-            if not busy.any():
+            if not busy.any() and held is None:
                 return self._piece("result", index)(pool, jnp.float32(lane_steps))
-            if int(pool.next_job) < int(n_jobs):
+            if int(pool.next_job) < total:
                 if not busy.all():
                     pool = self.hand_out(pool, jobs, n_jobs)
-                wait_for = hand_out_at(int(done), int(pool.clock), lane_step_s,
-                                       hand_out_slots(self.widths[0]))
+                left = total - int(pool.next_job)
+                wait_for = left and min(left, hand_out_at(done, int(pool.clock), lane_step_s,
+                                                          hand_out_slots(self.widths[0])))
                 continue
+            wait_for = 0
+            if held is not None:
+                pool, held = _resume_on_host(pool, held)
+                if held is not None:
+                    wait_for = 1
+                    continue
+                busy = np.asarray(pool.job) >= 0
             if not lane_step_s:  # a pool begun on its jobs, at most narrower busy: time one
                 narrower = 0
                 continue
             candidates = range(index + 1, len(self.widths))
-            plan = _plan(self._remaining(pool, busy), self.widths[index],
+            remaining = self._remaining(pool, busy)
+            plan = _plan(remaining, self.widths[index],
                          tuple(self.widths[i] for i in candidates), lane_step_s,
                          tuple(0.0 if self._loadable(("segment", i)) else self._narrow_compile_s
                                for i in candidates))
-            holding = [width for width in plan if width >= busy.sum()]
+            n_busy = int(busy.sum())
+            holding = [width for width in plan if holds(remaining, width)]
             if holding:
                 index = self.widths.index(holding[-1])
-                pool = _narrow_on_host(pool, self.widths[index], self.n_episodes)
-            narrower = next((width for width in plan if width < busy.sum()), 0)
+                pool, held = _narrow_on_host(pool, self.widths[index], self.n_episodes,
+                                             remaining)
+                wait_for = int(held is not None)
+                n_busy = min(n_busy, self.widths[index])
+            nxt = next((width for width in plan if width < self.widths[index]), 0)
+            # stop where the next width may hold the busy lanes, else at the next trial's
+            # end, to look again
+            narrower = max(nxt, min(nxt + nxt // HELD_SHARE, n_busy - 1))
 
 
 NARROWING = 4

@@ -3,6 +3,7 @@ the pool's size or the narrowing of the batch; lanes take new jobs; progress is 
 as the pool runs; a narrower batch is compiled only when reached."""
 
 import functools
+import types
 
 import jax
 import jax.numpy as jnp
@@ -229,6 +230,65 @@ def test_a_hand_out_waits_for_the_free_lanes_that_cost_least():
     assert pool.hand_out_at(1, 10**6, 1e-6, 8) == 1
     assert pool.hand_out_at(0, 100, 1e-6, 8) == 1  # no trial has ended yet
     assert pool.hand_out_slots(16) == 4 and pool.hand_out_slots(2) == 1
+
+
+def test_a_narrower_batch_holds_the_busy_lanes_it_has_no_room_for_until_lanes_free(
+        monkeypatch):
+    """16 jobs on widths 16 and 4: five long trials (exploring at every step, episodes of
+    up to 100-400 steps) and eleven short ones (episodes of at most 5 steps). Once five
+    lanes are busy the pool narrows to 4 lanes, holding one on the host (``holds`` taken
+    as true wherever the count allows), and puts it back when a lane is free: every
+    trial's steps are those of the pool run as one program."""
+    monkeypatch.setattr(pool, "NARROW_COMPILE_SHARE", 0.0)
+    monkeypatch.setattr(pool, "REPORT_EVERY", 4)
+    monkeypatch.setattr(pool, "holds", lambda remaining, width: len(remaining) <= width + 1)
+    rows = jobs(16)
+    caps = jnp.array([400, 300, 200, 100, 60] + [5] * 11, jnp.int32)
+    rows = rows._replace(
+        env_params=rows.env_params.replace(max_steps=caps),
+        agent_params=rows.agent_params.replace(epsilon=jnp.where(caps > 5, 1.0, 0.1)))
+    resumed = []
+    resume = pool._resume_on_host
+    monkeypatch.setattr(pool, "_resume_on_host",
+                        lambda p, held: resumed.append(held.job.size) or resume(p, held))
+    run, _ = pool.compile_pool(rows, AGENT, EPISODES, 8, 8, dynamic=False, lanes=16,
+                               narrowest=4, report=True)
+    assert run.widths == (16, 4)
+    result = run(rows, 16)
+    whole = pool.run_pool(rows, AGENT, EPISODES, 8, 8, dynamic=False, lanes=16)
+    np.testing.assert_array_equal(np.asarray(result.steps), np.asarray(whole.steps))
+    assert int(result.useful_steps) == int(whole.useful_steps)
+    assert resumed and resumed[-1] == 1  # one lane held, put back
+
+
+def test_a_batch_holds_busy_lanes_beyond_its_width_that_end_before_its_longest():
+    """Hand-computed, on 4 lanes (one lane held at most): the held lane, 5 steps, takes
+    the lane that frees first (10 steps) and ends at 15, before the longest (100); one of
+    50 steps would end at 106 after a lane of 56."""
+    assert pool.holds([100, 50, 40, 10, 5], 4)
+    assert pool.holds([100, 95, 30, 20, 10], 4)
+    assert pool.holds([100, 60, 58, 50, 45], 4)
+    assert not pool.holds([100, 60, 58, 56, 50], 4)
+    assert not pool.holds([100] * 5, 4)
+    assert not pool.holds([100, 50, 40, 10, 5, 1], 4)  # two lanes to hold: at most one
+    assert pool.holds([100, 50, 40], 4)  # room for all
+    assert pool.holds([1000] + [10] * 9, 8)  # two held, each after a lane of 10
+
+
+def test_a_busy_lanes_steps_left_are_its_current_episode_then_its_recent_mean():
+    """Hand-computed, 10 episodes: a lane in its 7th episode, 25 steps in, whose last five
+    took 10 steps each: 25 + 3·10; one whose last five were capped at 100, 40 steps in:
+    100 + 3·100; one in its first episode, 7 steps in: 7 + 9·1; a lane not busy: none."""
+    steps = np.zeros((4, 10), np.int32)
+    steps[0, :6] = [50, 10, 10, 10, 10, 10]
+    steps[1, :6] = 100
+    lanes = types.SimpleNamespace(episode=np.array([6, 6, 0, 3]), steps=steps,
+                                  env=types.SimpleNamespace(time=np.array([25, 40, 7, 1])))
+    run = object.__new__(pool._Reported)
+    run.n_episodes = 10
+    remaining = run._remaining(types.SimpleNamespace(lanes=lanes),
+                               np.array([True, True, True, False]))
+    np.testing.assert_array_equal(remaining, [55, 400, 16])
 
 
 def test_the_plan_of_widths_is_the_quickest_with_compiling():
