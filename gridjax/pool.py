@@ -23,7 +23,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from gridjax import executables, maps
+from gridjax import executables, maps, rng
 from gridjax.agents import Agent
 from gridjax.env import EnvParams, may_be_dynamic
 from gridjax.trial import Lane, Trial, TrialResult
@@ -394,14 +394,15 @@ class _Program:
         return self.result(pool, lane_steps)
 
 
-def _order(priority, n_jobs, n_rows: int) -> jax.Array:
+def _order(priority, n_jobs, n_rows: int, xp=jnp) -> jax.Array:
     """The rows by decreasing ``priority`` (stable; ``None``: row order), the padding rows
-    (from ``n_jobs`` on) last."""
-    rows = jnp.arange(n_rows, dtype=jnp.int32)
+    (from ``n_jobs`` on) last; computed with ``xp`` (``jax.numpy``, or ``numpy`` on the
+    host)."""
+    rows = xp.arange(n_rows, dtype=xp.int32)
     if priority is None:
         return rows
-    rank = jnp.where(rows < n_jobs, -jnp.asarray(priority, jnp.float32), jnp.inf)
-    return jnp.argsort(rank, stable=True).astype(jnp.int32)
+    rank = xp.where(rows < n_jobs, -xp.asarray(priority, xp.float32), xp.inf)
+    return xp.argsort(rank, stable=True).astype(xp.int32)
 
 
 def _program(n_rows: int, agent_kind: Agent, n_episodes: int, height: int, width: int,
@@ -455,6 +456,15 @@ _PIECES = (_jit(_begin, options=ONCE_OPTIONS), _jit(_segment, "index", donate="p
            _jit(_hand_out, donate="pool", options=ONCE_OPTIONS),
            _jit(_result, options=ONCE_OPTIONS))
 """A pool run from the host in pieces (:class:`_Reported`)."""
+
+
+def _zeros_on_host(shape: jax.ShapeDtypeStruct):
+    """Zeros shaped like ``shape``, in NumPy (a key array through its data: the lanes'
+    keys, :data:`gridjax.rng.HASH` keys)."""
+    if jax.dtypes.issubdtype(shape.dtype, jax.dtypes.prng_key):
+        return jax.random.wrap_key_data(np.zeros(shape.shape + (2,), np.uint32),
+                                        impl=rng.HASH)
+    return np.zeros(shape.shape, shape.dtype)
 
 
 def _rows_on_host(x, rows):
@@ -547,10 +557,10 @@ def holds(remaining, width: int) -> bool:
     return True
 
 
-NARROW_COMPILE_SHARE = 0.45
-"""A narrower batch's compile, as a share of the pool's start, widest batch and hand-out:
-for Q(λ) on 32×32 with 88 slots, 1.9-2.0 s against 4.0-4.2 s on one core, lowering
-included."""
+NARROW_COMPILE_SHARE = 0.6
+"""A narrower batch's compile, as a share of the pieces a pool compiles first (its widest
+batch, and its hand-out or its start): for Table 6.1's Q(λ) on 32×32 on one core, lowering
+included, 1.6-1.8 s against 2.6-3.0 s."""
 
 
 RECENT_EPISODES = 5
@@ -614,16 +624,17 @@ class _Reported:
             self._compile(jobs)
 
     def _compile(self, jobs: Jobs) -> None:
-        """The start, the widest batch and the hand-out, compiled (or loaded from
-        ``shared``: of the pieces another process has claimed, this one compiles none, and
-        waits for them only once it has compiled those it claimed)."""
+        """The widest batch and the hand-out, or the start for a pool that hands out no
+        jobs (see :meth:`_begun`), compiled (or loaded from ``shared``: of the pieces
+        another process has claimed, this one compiles none, and waits for them only once
+        it has compiled those it claimed)."""
         started = time.perf_counter()
         self._traced_begin = self.begin.func.trace(jobs, jnp.int32(0), **self.begin.keywords)
         self._lowering = (self._traced_begin.out_info, jobs)
+        self._hands_out = self.widths[0] < jobs.key.shape[0]
         # the widest batch first, each claimed as the last is done: two processes
         # beginning together split the widest batch from the rest
-        eager = [("segment", 0), ("begin", 0)] + (
-            [("hand_out", 0)] if self.widths[0] < jobs.key.shape[0] else [])
+        eager = [("segment", 0), ("hand_out", 0) if self._hands_out else ("begin", 0)]
         compile_s, claimed_elsewhere = 0.0, []
         for piece in eager:
             if self.shared is None or self.shared.claim(piece):
@@ -714,12 +725,35 @@ class _Reported:
         current = np.asarray(pool.lanes.env.time)[busy]
         return np.maximum(mean, current) + (self.n_episodes - episode - 1) * mean
 
+    def _begun(self, jobs: Jobs, n_jobs: int) -> _Pool:
+        """The pool begun on its first jobs: by its start, or, in a pool that hands out
+        jobs, by hand-outs to lanes all free (one piece fewer to compile: Table 6.1's
+        start, 0.4 s, against 3-12 ms for the hand-outs)."""
+        if not self._hands_out:
+            return self.begin(jobs, jnp.int32(n_jobs))
+        shapes, _ = self._lowering
+        width = self.widths[0]
+        # idle lanes (their trials over), with the first job's parameters: they are checked
+        first = lambda tree: jax.tree_util.tree_map(
+            lambda x: _rows_on_host(x, np.zeros(width, int)), tree)
+        pool = jax.tree_util.tree_map(_zeros_on_host, shapes._replace(
+            lanes=shapes.lanes._replace(agent_params=None, env_params=None)))
+        pool = pool._replace(
+            lanes=pool.lanes._replace(episode=np.full(width, self.n_episodes, np.int32),
+                                      agent_params=first(jobs.agent_params),
+                                      env_params=first(jobs.env_params)),
+            job=np.full(width, -1, np.int32),
+            order=_order(jobs.priority, n_jobs, jobs.key.shape[0], xp=np))
+        for _ in range(-(-min(n_jobs, width) // hand_out_slots(width))):
+            pool = self.hand_out(pool, jobs, jnp.int32(n_jobs))
+        return pool
+
     def __call__(self, jobs: Jobs, n_jobs) -> PoolResult:
         check_range("n_jobs", n_jobs, 0, jobs.key.shape[0], integer=True)
         if self._lowering is None:
             self._compile(jobs)
         n_jobs, total = jnp.asarray(n_jobs, jnp.int32), int(n_jobs)
-        pool = self.begin(jobs, n_jobs)
+        pool = self._begun(jobs, total)
         lane_steps, index, lane_step_s, reported, held = 0.0, 0, 0.0, 0, None
         wait_for = int(total > self.widths[0])  # jobs left
         narrower = (self.widths + (0,))[1]  # while jobs are left

@@ -96,9 +96,11 @@ def test_a_dynamic_trial_draws_the_maps_its_environment_would_in_a_pool():
 
 
 def test_lanes_take_the_jobs_of_highest_priority_first_and_no_result_changes():
-    order = pool._order(jnp.array([3, 9, 3, 7, 9, 1]), 5, 6)  # the last row is padding
-    np.testing.assert_array_equal(np.asarray(order), [1, 4, 3, 0, 2, 5])
-    np.testing.assert_array_equal(np.asarray(pool._order(None, 2, 4)), [0, 1, 2, 3])
+    for xp in (jnp, np):  # in a program, and on the host
+        order = pool._order(xp.array([3, 9, 3, 7, 9, 1]), 5, 6, xp=xp)  # the last: padding
+        np.testing.assert_array_equal(np.asarray(order), [1, 4, 3, 0, 2, 5])
+        np.testing.assert_array_equal(np.asarray(pool._order(None, 2, 4, xp=xp)),
+                                      [0, 1, 2, 3])
     some = jobs(7, seed=8)
     plain = pool.run_pool(some, AGENT, EPISODES, 8, 8, dynamic=False, lanes=2, narrowest=1)
     for priority in (jnp.arange(7), -jnp.arange(7), jnp.array([2, 0, 5, 5, 1, 9, 0])):
@@ -145,9 +147,9 @@ def test_a_reported_pool_goes_to_the_narrowest_width_that_holds_its_busy_lanes(m
 
 def test_pools_sharing_executables_compile_each_piece_once(tmp_path, monkeypatch):
     """Two runs of one program sharing its pieces, as sweep workers do: the second lowers
-    none of the pieces the first compiled (its start, widest batch, hand-out, narrower
-    batches) and gives the same steps; a piece whose claimer gave up is compiled by the
-    one that waited for it."""
+    none of the pieces the first compiled (its widest batch, hand-out, narrower batches:
+    no start, as it hands out jobs) and gives the same steps; a piece whose claimer gave
+    up is compiled by the one that waited for it."""
     monkeypatch.setattr(pool, "NARROW_COMPILE_SHARE", 0.0)
     monkeypatch.setattr(pool, "REPORT_EVERY", 4)
     rows = jobs(16)
@@ -161,7 +163,8 @@ def test_pools_sharing_executables_compile_each_piece_once(tmp_path, monkeypatch
     first = compile_(tmp_path / "program")
     expected = first(rows, 9)
     compiled_first = set(lowered)
-    assert {("segment", 0), ("begin", 0), ("hand_out", 0)} <= compiled_first
+    assert {("segment", 0), ("hand_out", 0)} <= compiled_first
+    assert ("begin", 0) not in compiled_first
     assert any(name == "segment" and index for name, index in compiled_first)  # narrowed
     lowered.clear()
     second = compile_(tmp_path / "program")
@@ -171,10 +174,10 @@ def test_pools_sharing_executables_compile_each_piece_once(tmp_path, monkeypatch
     assert int(result.useful_steps) == int(expected.useful_steps)
     lowered.clear()
     given_up = executables.SharedExecutables(tmp_path / "given up")
-    assert given_up.claim(("begin", 0))
-    given_up.give_up(("begin", 0))
+    assert given_up.claim(("hand_out", 0))
+    given_up.give_up(("hand_out", 0))
     third = compile_(tmp_path / "given up")
-    assert ("begin", 0) in lowered
+    assert ("hand_out", 0) in lowered
     np.testing.assert_array_equal(np.asarray(third(rows, 9).steps), np.asarray(expected.steps))
 
 
@@ -198,20 +201,23 @@ def test_a_reported_pool_with_a_short_tail_stays_wide():
 
 
 def test_a_reported_pool_hands_out_jobs_between_its_segments():
-    """20 jobs on 16 lanes: the widest batch stops as lanes' trials end, the hand-out
-    gives them the next jobs, and every trial's steps are those of the pool run as one
-    program, which hands out in its loop."""
+    """20 jobs on 16 lanes: the pool begins by hand-outs to lanes all free (four of four
+    lanes each, no start compiled), the widest batch stops as lanes' trials end, the
+    hand-out gives them the next jobs, and every trial's steps are those of the pool run
+    as one program, which hands out in its loop."""
     rows = jobs(20)
     run, _ = pool.compile_pool(rows, AGENT, EPISODES, 8, 8, dynamic=False, lanes=16,
                                report=True)
-    assert not isinstance(run.hand_out, functools.partial)  # compiled with the start
+    assert not isinstance(run.hand_out, functools.partial)  # compiled with the widest batch
+    assert isinstance(run.begin, functools.partial)  # begun by hand-outs: no start
     hand_out, calls = run.hand_out, []
     run.hand_out = lambda *args: calls.append(args) or hand_out(*args)
     result = run(rows, 20)
     whole = pool.run_pool(rows, AGENT, EPISODES, 8, 8, dynamic=False, lanes=16)
     np.testing.assert_array_equal(np.asarray(result.steps), np.asarray(whole.steps))
     assert int(result.useful_steps) == int(whole.useful_steps)
-    assert 1 <= len(calls) <= 4  # four jobs beyond the lanes, at most four to a hand-out
+    # four to begin, and four jobs beyond the lanes, at most four to a hand-out
+    assert 5 <= len(calls) <= 8
     for n_jobs in (21, -1, 2.5):  # a job is a row
         with pytest.raises(ValueError, match=r"n_jobs: .* \[0, 20\]"):
             run(rows, n_jobs)
@@ -276,19 +282,26 @@ def test_a_batch_holds_busy_lanes_beyond_its_width_that_end_before_its_longest()
 
 
 def test_a_busy_lanes_steps_left_are_its_current_episode_then_its_recent_mean():
-    """Hand-computed, 10 episodes: a lane in its 7th episode, 25 steps in, whose last five
-    took 10 steps each: 25 + 3·10; one whose last five were capped at 100, 40 steps in:
-    100 + 3·100; one in its first episode, 7 steps in: 7 + 9·1; a lane not busy: none."""
-    steps = np.zeros((4, 10), np.int32)
-    steps[0, :6] = [50, 10, 10, 10, 10, 10]
-    steps[1, :6] = 100
-    lanes = types.SimpleNamespace(episode=np.array([6, 6, 0, 3]), steps=steps,
-                                  env=types.SimpleNamespace(time=np.array([25, 40, 7, 1])))
+    """Hand-computed, 20 episodes: a lane in its 17th episode, 25 steps in, whose last
+    five took 10 steps each: 25 + 3·10; one whose last five were capped at 100, 40 steps
+    in: 100 + 3·100; one of 30 steps an episode, at its start: 30 + 3·30; one in its 3rd
+    episode, 7 steps in, whose two were capped: 100 + 17·100; one in its first, 1 step
+    in: 1 + 19·1 (alone); a lane not busy: none."""
+    steps = np.zeros((5, 20), np.int32)
+    steps[0, :16] = [50] * 11 + [10] * 5
+    steps[1, :16] = 100
+    steps[2, :16] = 30
+    steps[3, :2] = 100
+    lanes = types.SimpleNamespace(episode=np.array([16, 16, 16, 2, 0]), steps=steps,
+                                  env=types.SimpleNamespace(time=np.array([25, 40, 0, 7, 1])))
     run = object.__new__(pool._Reported)
-    run.n_episodes = 10
-    remaining = run._remaining(types.SimpleNamespace(lanes=lanes),
-                               np.array([True, True, True, False]))
-    np.testing.assert_array_equal(remaining, [55, 400, 16])
+    run.n_episodes = 20
+    remaining = lambda busy: run._remaining(types.SimpleNamespace(lanes=lanes),
+                                            np.array(busy))
+    np.testing.assert_array_equal(remaining([True, True, True, True, False]),
+                                  [55, 400, 120, 100 + 17 * 100])
+    np.testing.assert_array_equal(remaining([False, False, False, False, True]),
+                                  [1 + 19 * 1])
 
 
 def test_the_plan_of_widths_is_the_quickest_with_compiling():
