@@ -539,7 +539,8 @@ def holds(remaining, width: int) -> bool:
     (estimates), more than ``width`` of them, by holding the shortest on the host (at most
     ``width // HELD_SHARE``) until lanes come free: each held lane, the longest first,
     taking the lane that frees first, ends before the longest lane does. A batch then
-    narrows as soon as it holds its busy lanes, where it would otherwise step at its
+    narrows as soon as it holds its busy lanes (to a width still to compile, once their
+    trials have settled: :data:`SETTLED_EPISODES`), where it would otherwise step at its
     width until their trials end (Table 6.1's γ = 0.1 row: 100 lanes stepped 1.6 s with
     33-40 busy before 32 lanes took them)."""
     left = np.sort(np.asarray(remaining, float))[::-1]
@@ -566,6 +567,15 @@ included, 1.6-1.8 s against 2.6-3.0 s."""
 RECENT_EPISODES = 5
 """Episodes whose mean length estimates a lane's next ones (a learning trial's episodes
 shorten; a stuck one's last the cap)."""
+
+SETTLED_EPISODES = 10
+"""Episodes every busy lane's trial has finished before a batch holds lanes on the host to
+narrow to a width it has still to compile (see :func:`holds`): a trial's first episodes
+explore a map it does not know, and its estimate then says little. In Table 6.1, of the
+182 trials whose first episode was capped, 9 % were stuck for most of their trial (their
+median remaining steps 26,600); of those whose 5 episodes before the 10th, 20th or 50th
+were all capped, 75 %, 100 % and 100 %. Held on such estimates, the lanes of an 88-slot
+chunk's tail made it compile a 32-lane batch it ran for 0.1 s."""
 
 
 def _plan(remaining, width: int, narrower: tuple, lane_step_s: float,
@@ -797,7 +807,9 @@ class _Reported:
                          tuple(0.0 if self._loadable(("segment", i)) else self._narrow_compile_s
                                for i in candidates))
             n_busy = int(busy.sum())
-            holding = [width for width in plan if holds(remaining, width)]
+            settled = (np.asarray(pool.lanes.episode)[busy] >= SETTLED_EPISODES).all()
+            holding = [width for width in plan if n_busy <= width or holds(remaining, width)
+                       and (settled or self._loadable(("segment", self.widths.index(width))))]
             if holding:
                 index = self.widths.index(holding[-1])
                 pool, held = _narrow_on_host(pool, self.widths[index], self.n_episodes,

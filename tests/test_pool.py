@@ -241,10 +241,12 @@ def test_a_hand_out_waits_for_the_free_lanes_that_cost_least():
 def test_a_narrower_batch_holds_the_busy_lanes_it_has_no_room_for_until_lanes_free(
         monkeypatch):
     """16 jobs on widths 16 and 4: five long trials (exploring at every step, episodes of
-    up to 100-400 steps) and eleven short ones (episodes of at most 5 steps). Once five
-    lanes are busy the pool narrows to 4 lanes, holding one on the host (``holds`` taken
-    as true wherever the count allows), and puts it back when a lane is free: every
-    trial's steps are those of the pool run as one program."""
+    up to 100-400 steps) and eleven short ones (episodes of at most 5 steps), ``holds``
+    taken as true wherever the count allows. Their trials unsettled (3 episodes), the
+    first run waits for four busy lanes to narrow, compiling the 4-lane batch; the second,
+    with that batch compiled, narrows once five are busy, holding one on the host, and
+    puts it back when a lane is free. Every trial's steps are those of the pool run as
+    one program."""
     monkeypatch.setattr(pool, "NARROW_COMPILE_SHARE", 0.0)
     monkeypatch.setattr(pool, "REPORT_EVERY", 4)
     monkeypatch.setattr(pool, "holds", lambda remaining, width: len(remaining) <= width + 1)
@@ -260,11 +262,12 @@ def test_a_narrower_batch_holds_the_busy_lanes_it_has_no_room_for_until_lanes_fr
     run, _ = pool.compile_pool(rows, AGENT, EPISODES, 8, 8, dynamic=False, lanes=16,
                                narrowest=4, report=True)
     assert run.widths == (16, 4)
-    result = run(rows, 16)
     whole = pool.run_pool(rows, AGENT, EPISODES, 8, 8, dynamic=False, lanes=16)
-    np.testing.assert_array_equal(np.asarray(result.steps), np.asarray(whole.steps))
-    assert int(result.useful_steps) == int(whole.useful_steps)
-    assert resumed and resumed[-1] == 1  # one lane held, put back
+    for held in (False, True):
+        result = run(rows, 16)
+        np.testing.assert_array_equal(np.asarray(result.steps), np.asarray(whole.steps))
+        assert int(result.useful_steps) == int(whole.useful_steps)
+        assert bool(resumed and resumed[-1] == 1) == held  # one lane held, put back
 
 
 def test_a_batch_holds_busy_lanes_beyond_its_width_that_end_before_its_longest():
