@@ -494,7 +494,7 @@ class _Held(NamedTuple):
 
 
 def _narrow_on_host(pool: _Pool, narrower: int, n_episodes: int,
-                    remaining=None) -> tuple[_Pool, _Held | None]:
+                    remaining) -> tuple[_Pool, _Held | None]:
     """:meth:`_Program.narrow` in NumPy, between two pieces of a :class:`_Reported` pool
     (nothing to compile; as a piece, 0.4-0.5 s each); busy lanes beyond ``narrower``, those
     with the fewest ``remaining`` steps (one per busy lane), are held (else ``None``)."""
