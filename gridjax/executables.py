@@ -16,12 +16,37 @@ import pickle
 import time
 from pathlib import Path
 
+import jax
 from jax.experimental import serialize_executable
 
 WAIT_S = 600.0
 """Seconds a process waits for a piece another claimed before compiling it itself (a
 process that fails to compile a piece says so at once)."""
 POLL_S = 0.005
+CACHE_HIT = "/jax/compilation_cache/cache_hits"
+"""The event JAX records when its persistent compilation cache gives an executable."""
+_cache_hits = 0
+
+
+def _count_cache_hits(event: str, **_) -> None:
+    global _cache_hits
+    if event == CACHE_HIT:
+        _cache_hits += 1
+
+
+jax.monitoring.register_event_listener(_count_cache_hits)
+
+
+def compile_to_share(lowered) -> tuple:
+    """``lowered`` compiled, and whether its executable may be shared (see
+    :meth:`SharedExecutables.save`): not when JAX's persistent compilation cache gave it.
+    Such an executable, serialized again, loads in another process without its kernels,
+    and fails when it runs ("Function ... not found", jax 0.10): a sweep's workers run a
+    second time with the CLI's cache failed so. The others then compile it too, from that
+    cache."""
+    hits = _cache_hits
+    compiled = lowered.compile()
+    return compiled, _cache_hits == hits
 
 
 class SharedExecutables:

@@ -657,7 +657,8 @@ class _Reported:
         self._narrow_compile_s = NARROW_COMPILE_SHARE * compile_s
 
     def _obtain(self, piece: tuple, claimed: bool) -> float:
-        """``piece`` compiled here if ``claimed`` (then saved to ``shared``), else loaded
+        """``piece`` compiled here if ``claimed`` (then saved to ``shared``, unless JAX's
+        persistent cache gave it: :func:`executables.compile_to_share`), else loaded
         from ``shared`` once the process that claimed it has saved it (compiled here if it
         gave up), and kept; returns the seconds its compile took where it was compiled."""
         loaded = None if claimed else self.shared.load(piece)
@@ -666,14 +667,16 @@ class _Reported:
         else:
             started = time.perf_counter()
             try:
-                compiled = self._lower(piece).compile()
+                compiled, sharable = executables.compile_to_share(self._lower(piece))
             except BaseException:
                 if self.shared is not None:
                     self.shared.give_up(piece)
                 raise
             seconds = time.perf_counter() - started
-            if self.shared is not None:
+            if self.shared is not None and sharable:
                 self.shared.save(piece, compiled, seconds)
+            elif self.shared is not None:  # the others compile it from the same cache
+                self.shared.give_up(piece)
         if piece[0] == "begin":
             self.begin = compiled
         elif piece[0] == "hand_out":

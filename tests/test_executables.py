@@ -37,3 +37,19 @@ def test_a_piece_whose_claimer_gave_up_or_never_came_is_not_waited_for(tmp_path)
     assert shared.claim(("result", 0))
     assert shared.load(("result", 0), wait_s=0.05) is None
     assert time.monotonic() - started < 5
+
+
+def test_an_executable_from_the_persistent_cache_is_not_shared():
+    """Serialized again, an executable JAX's persistent cache gave loads in another process
+    without its kernels: one compiled anew may be shared, one the cache gave may not."""
+    least = jax.config.jax_persistent_cache_min_compile_time_secs
+    jax.config.update("jax_persistent_cache_min_compile_time_secs", 0)
+    try:
+        triple = lambda: jax.jit(lambda x: 3 * x + jnp.float32(0.25)).lower(jnp.zeros(5))
+        compiled, sharable = executables.compile_to_share(triple())
+        assert sharable  # compiled, and written to the session's cache
+        again, sharable = executables.compile_to_share(triple())  # another jit: the cache's
+        assert not sharable
+    finally:
+        jax.config.update("jax_persistent_cache_min_compile_time_secs", least)
+    np.testing.assert_array_equal(again(jnp.ones(5)), compiled(jnp.ones(5)))

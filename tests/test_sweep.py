@@ -163,6 +163,22 @@ def test_worker_processes_give_the_same_results(quick, tmp_path):
         sweep.Workers(-1)
 
 
+def test_the_command_run_again_on_two_workers_takes_what_it_compiled_from_its_cache(
+        quick, tmp_path):
+    """The CLI keeps compiled programs in JAX's persistent cache: run again, a worker
+    finds a piece there, and the other compiles it from the cache too (an executable the
+    cache gave, handed over, ran without its kernels and failed). Both runs give the
+    fixture's results."""
+    env = dict(os.environ, GRIDJAX_CACHE=str(tmp_path / "cache"))
+    for run in ("first", "again"):
+        args = [sys.executable, "-m", "gridjax.cli", "sweep", str(ROOT / "sweeps/quick.toml"),
+                "--lanes", "8", "--workers", "2", "--quiet", "--out", str(tmp_path / run)]
+        done = subprocess.run(args, capture_output=True, text=True, timeout=600, env=env)
+        assert done.returncode == 0, done.stderr
+        np.testing.assert_array_equal(results.load(tmp_path / run).steps,
+                                      results.load(quick[0]).steps)
+
+
 def test_a_chunk_file_of_other_jobs_is_refused_on_resume(quick, tmp_path):
     """A chunk file holding other trials of the same points (a sweep cut into chunks
     another way) is refused, not merged into the results."""
