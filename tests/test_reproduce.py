@@ -31,10 +31,12 @@ def tiny(cfg: config.Config) -> config.Config:
 
 @pytest.fixture(scope="module")
 def tiny_run(tmp_path_factory):
-    """Every thesis config at a tiny size, run by ``reproduce.run`` into one results root."""
+    """Every thesis config at a tiny size, run by ``reproduce.run`` into one results root,
+    in two worker processes (their compiles side by side: 35 against 59 s in this process
+    alone)."""
     out = tmp_path_factory.mktemp("reproduction") / "results"
     configs = [tiny(cfg) for cfg in reproduce.thesis_configs(ROOT / "sweeps")]
-    reproduce.run(configs, out, transfer=False, workers=0)
+    reproduce.run(configs, out, transfer=False, workers=2)
     return configs, out
 
 
