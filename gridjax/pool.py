@@ -673,10 +673,11 @@ class _Reported:
                     self.shared.give_up(piece)
                 raise
             seconds = time.perf_counter() - started
-            if self.shared is not None and sharable:
-                self.shared.save(piece, compiled, seconds)
-            elif self.shared is not None:  # the others compile it from the same cache
-                self.shared.give_up(piece)
+            if self.shared is not None:  # one the persistent cache gave: the others too
+                if sharable:
+                    self.shared.save(piece, compiled, seconds)
+                else:
+                    self.shared.give_up(piece)
         if piece[0] == "begin":
             self.begin = compiled
         elif piece[0] == "hand_out":
