@@ -143,27 +143,28 @@ def test_exploring_agent_agrees_with_the_listing_in_distribution():
 
 def _trace_run(exact: bool, dtype, distinct: int, steps: int = 400):
     """A sparse and a dense trace driven by the same random visits, updates and clears,
-    over more distinct entries than the sparse one holds (so entries leave it)."""
+    over more distinct entries than the sparse one holds (so entries leave it), with one
+    step in ten inactive (a lane whose trial has ended: both must stay as they were)."""
     rng = np.random.default_rng(3)
     size, decay = 3 * distinct, 0.45
     capacity = traces.trace_capacity(decay, dtype, exact=exact)
     assert capacity < distinct
 
     @jax.jit
-    def step(carry, entry, keep, scale):
+    def step(carry, entry, keep, scale, active):
         (q_s, sparse), (q_d, dense) = carry
-        q_s, sparse = traces.update(q_s, sparse, entry, scale)
-        q_d, dense = traces.update(q_d, dense, entry, scale)
+        q_s, sparse = traces.update(q_s, sparse, entry, scale, active)
+        q_d, dense = traces.update(q_d, dense, entry, scale, active)
         read = traces.read(q_s, sparse, entry), q_d[entry]
-        return ((q_s, traces.decay_or_clear(sparse, keep, decay)),
-                (q_d, traces.decay_or_clear(dense, keep, decay))), read
+        return ((q_s, traces.decay_or_clear(sparse, keep, decay, active)),
+                (q_d, traces.decay_or_clear(dense, keep, decay, active))), read
 
     carry = ((jnp.zeros(size, dtype), traces.empty_sparse(capacity, size)),
              (jnp.zeros(size, dtype), traces.empty_dense(size)))
     reads = []
     for _ in range(steps):
         carry, read = step(carry, rng.integers(distinct) * 3, rng.random() < 0.97,
-                           dtype(rng.normal()))
+                           dtype(rng.normal()), rng.random() < 0.9)
         reads.append(read)
     (q_s, sparse), (q_d, dense) = carry
     return traces.write_back(q_s, sparse), q_d, sparse, dense, np.array(reads)

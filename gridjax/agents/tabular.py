@@ -146,15 +146,14 @@ class TabularQ:
         best = jnp.where(row[new_action] == row[best], new_action, best)
         entry = table.state * NUM_ACTIONS + table.action
         delta = reward + params.gamma * row[best] - traces.read(table.q, table.trace, entry)
-        q, trace = traces.update(table.q, table.trace, entry,
-                                 jnp.where(active, params.alpha * delta, 0))
+        q, trace = traces.update(table.q, table.trace, entry, params.alpha * delta, active)
         visited = table.visited
         if self.forgetting:  # f[s, a] = 1
             visited = visited.at[entry].set(jnp.where(active, table.episodes, visited[entry]))
-        trace = traces.decay_or_clear(trace, new_action == best, params.gamma * params.lam)
-        keep = lambda new, old: jax.tree_util.tree_map(
-            lambda a, b: jnp.where(active, a, b), new, old)
-        return table.replace(q=q, visited=visited, trace=keep(trace, table.trace),
+        trace = traces.decay_or_clear(trace, new_action == best, params.gamma * params.lam,
+                                      active)
+        keep = lambda new, old: jnp.where(active, new, old)
+        return table.replace(q=q, visited=visited, trace=trace,
                              state=keep(new_state, table.state),
                              action=keep(new_action, table.action))
 

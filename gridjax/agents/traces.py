@@ -4,16 +4,18 @@ and cleared after an exploratory one.
 Two representations with one interface (``update``, ``decay_or_clear``, ``clear``,
 ``read``, ``write_back``, ``reload``), both over a flat table ``q`` of ``size`` entries:
 
-- :class:`SparseTrace`, for the hot path: at most ``capacity`` (entry, weight, value)
-  slots, each entry at most once, the most recently visited first. The trace holds the
-  current Q value of each entry it holds (``value``): an update ``Q += s·e`` then adds to
-  ``capacity`` slot values, with no scatter into the table, and an entry goes back into
-  the table only when a visit to a new entry pushes it out of the last slot (the least
-  recently visited) or at :func:`write_back`. (A scatter of ``capacity`` entries into the
-  table at every step cost about as much as the rest of a Q(λ) step.) With
-  ``trace_capacity(decay, dtype, exact=True)`` no weight leaves the trace before it has
-  underflowed to zero, so the table evolves bit for bit as with the dense trace; with
-  ``exact=False`` weights leave it once below the dtype's resolution (``eps``).
+- :class:`SparseTrace`, for the hot path: a ring of ``capacity`` (entry, weight, value)
+  slots, one per recent step, each entry in at most one of them. A visit puts its entry in
+  the next slot (the head), moving it there if the ring held it; the slot's previous entry,
+  last visited ``capacity`` steps ago, leaves. The trace holds the current Q value of each
+  entry it holds (``value``): an update ``Q += s·e`` then adds to ``capacity`` slot values,
+  with no scatter into the table, and an entry goes back into the table only when it leaves
+  or at :func:`write_back`. (A scatter of ``capacity`` entries into the table at every
+  step cost about as much as the rest of a Q(λ) step.) An entry leaves after
+  ``capacity`` decays, so with ``trace_capacity(decay, dtype, exact=True)`` no weight
+  leaves before it has underflowed to zero and the table evolves bit for bit as with the
+  dense trace; with ``exact=False`` weights leave it once below the dtype's resolution
+  (``eps``).
 - :class:`DenseTrace`: one weight per entry, as the listing stores it; for tests.
 
 The entries a sparse trace holds are current only in the trace: :func:`read` merges them,
@@ -33,12 +35,14 @@ MAX_CAPACITY = 4096
 
 
 class SparseTrace(NamedTuple):
-    """``index``: int32[capacity], the table entry of each slot (``size`` when empty), the
-    most recently visited first; ``weight``: float[capacity]; ``value``: float[capacity],
-    the current Q value of each slot's entry."""
+    """A ring of ``capacity`` slots, one per recent step: ``index``: int32[capacity], the
+    table entry each slot holds (``size`` for none); ``weight``: float[capacity];
+    ``value``: float[capacity], the current Q value of each slot's entry; ``head``: int32,
+    the slot the next visit goes to."""
     index: jax.Array
     weight: jax.Array
     value: jax.Array
+    head: jax.Array
 
 
 class DenseTrace(NamedTuple):
@@ -77,7 +81,7 @@ def trace_capacity(decay: float, dtype=None, exact: bool = False) -> int:
 def empty_sparse(capacity: int, size: int) -> SparseTrace:
     dtype = jnp.result_type(float)
     return SparseTrace(jnp.full(capacity, size, jnp.int32), jnp.zeros(capacity, dtype),
-                       jnp.zeros(capacity, dtype))
+                       jnp.zeros(capacity, dtype), jnp.int32(0))
 
 
 def empty_dense(size: int) -> DenseTrace:
@@ -97,39 +101,46 @@ def read(q: jax.Array, trace, entries) -> jax.Array:
     return jnp.where(held > -jnp.inf, held, stored)
 
 
-def update(q: jax.Array, trace, entry, scale):
+def update(q: jax.Array, trace, entry, scale, active=True):
     """``e[entry] += 1; Q += scale·e`` (A.2.10: an accumulating trace, then the update in
-    the listing's order ``V + (α·δ)·e``); returns ``(q, trace)``.
+    the listing's order ``V + (α·δ)·e``); returns ``(q, trace)``. With ``active`` false
+    (traced) both come back unchanged.
 
-    A sparse trace moves the entry to its first slot and adds to the values it holds. An
-    entry it did not hold comes in with its value from ``q``; the last slot's entry then
-    leaves, updated by its own weight, and its value goes back into ``q``. The entries a
-    sparse trace holds are not current in ``q``, so the write is harmless for a step the
-    caller discards (it keeps the old trace)."""
+    A sparse trace puts the entry in its head slot, with the weight and value it had if it
+    held it (its old slot then empty, as an unused one: no entry, weight and value 0), else
+    with weight 1 and its value from ``q``, and adds to the values it holds. The head
+    slot's entry, last visited ``capacity`` steps ago, leaves: updated by its own weight,
+    its value goes back into ``q``."""
     entry = jnp.asarray(entry, jnp.int32)
+    scale = jnp.where(active, scale, 0)
     if isinstance(trace, DenseTrace):
-        weight = trace.weight.at[entry].add(1)
+        added = jnp.where(active, 1, 0).astype(trace.weight.dtype)
+        weight = trace.weight.at[entry].add(added)
         return q + scale * weight, DenseTrace(weight)
-    slots = jnp.arange(trace.index.shape[0])
+    capacity, size = trace.index.shape[0], q.shape[0]
+    slots = jnp.arange(capacity)
+    head = trace.head
     match = trace.index == entry
     present = match.any()
-    moved = jnp.where(present, jnp.where(match, slots, 0).sum(), slots[-1])
-    weight = jnp.where(present, jnp.where(match, trace.weight, 0).sum() + 1, 1)
+    weight = jnp.where(match, trace.weight, 0).sum() + 1
     value = jnp.where(present, jnp.where(match, trace.value, -jnp.inf).max(), q[entry])
-    leaving = jnp.where(present, q.shape[0], trace.index[-1])
-    q = q.at[leaving].set(trace.value[-1] + scale * trace.weight[-1], mode="drop")
+    leaving = trace.index[head]
+    q = q.at[jnp.where(active & (leaving != entry), leaving, size)].set(
+        trace.value[head] + scale * trace.weight[head], mode="drop")
+    at_head = active & (slots == head)
+    emptied = active & match
+    weights = jnp.where(at_head, weight, jnp.where(emptied, 0, trace.weight))
+    return q, SparseTrace(
+        jnp.where(at_head, entry, jnp.where(emptied, size, trace.index)), weights,
+        jnp.where(at_head, value, jnp.where(emptied, 0, trace.value)) + scale * weights,
+        jnp.where(active, jnp.where(head + 1 == capacity, 0, head + 1), head))
 
-    def to_front(x, first):
-        return jnp.where(slots == 0, first, jnp.where(slots <= moved, jnp.roll(x, 1), x))
 
-    weights = to_front(trace.weight, weight)
-    return q, SparseTrace(to_front(trace.index, entry), weights,
-                          to_front(trace.value, value) + scale * weights)
-
-
-def decay_or_clear(trace, keep, factor):
-    """``e ← factor·e`` when ``keep`` (the next action was greedy), else ``e ← 0``."""
-    return trace._replace(weight=jnp.where(keep, factor * trace.weight, 0))
+def decay_or_clear(trace, keep, factor, active=True):
+    """``e ← factor·e`` when ``keep`` (the next action was greedy), else ``e ← 0``; with
+    ``active`` false (traced) ``e`` is kept."""
+    return trace._replace(weight=jnp.where(
+        active, jnp.where(keep, factor * trace.weight, 0), trace.weight))
 
 
 def clear(trace):
