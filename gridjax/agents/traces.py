@@ -114,8 +114,7 @@ def update(q: jax.Array, trace, entry, scale, active=True):
     entry = jnp.asarray(entry, jnp.int32)
     scale = jnp.where(active, scale, 0)
     if isinstance(trace, DenseTrace):
-        added = jnp.where(active, 1, 0).astype(trace.weight.dtype)
-        weight = trace.weight.at[entry].add(added)
+        weight = trace.weight.at[entry].add(jnp.asarray(active, trace.weight.dtype))
         return q + scale * weight, DenseTrace(weight)
     capacity, size = trace.index.shape[0], q.shape[0]
     slots = jnp.arange(capacity)
@@ -133,7 +132,7 @@ def update(q: jax.Array, trace, entry, scale, active=True):
     return q, SparseTrace(
         jnp.where(at_head, entry, jnp.where(emptied, size, trace.index)), weights,
         jnp.where(at_head, value, jnp.where(emptied, 0, trace.value)) + scale * weights,
-        jnp.where(active, jnp.where(head + 1 == capacity, 0, head + 1), head))
+        (head + active) % capacity)
 
 
 def decay_or_clear(trace, keep, factor, active=True):
