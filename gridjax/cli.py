@@ -120,7 +120,7 @@ def _sweep(args) -> int:
 
 
 def _reproduce(args) -> int:
-    from gridjax import report, reproduce
+    from gridjax.thesis import report, reproduce
 
     _keep_compiled()
     configs, transfer = reproduce.select(reproduce.thesis_configs(args.sweeps), args.only)
@@ -146,24 +146,25 @@ def _reproduce(args) -> int:
 
 
 def _report(args) -> int:
-    from gridjax import report
+    from gridjax.thesis import report
 
     print(report.write(args.directory, args.output))
     return 0
 
 
 def _show(args) -> int:
-    from gridjax import report, results, thesis
+    from gridjax import results
+    from gridjax.thesis import published, report
 
     res = results.load(args.directory)
     swept = list(dict.fromkeys(path for p in res.points for path in p["values"]))
     table = res.config["config"].get("thesis")
     beside = [None] * len(res.points)
-    if table in thesis.TABLES:
+    if table in published.TABLES:
         beside = report.beside(table, res.points)
     header = ["point", "agent"] + [p.split(".", 1)[1] for p in swept] + [
         "avg time [95% CI]", "best (opt)", "eps to best", "capped"]
-    if table in thesis.TABLES:
+    if table in published.TABLES:
         header += [f"{table}: avg", "best (opt)", "eps"]
     rows = []
     for row, point, theirs in zip(res.summary, res.points, beside):
@@ -172,7 +173,7 @@ def _show(args) -> int:
             f"{float(row['average_time_ci_high']):.1f}]",
             f"{float(row['best_performance']):.1f} ({float(row['optimal_distance']):.1f})",
             row["episodes_to_best"], f"{100 * float(row['capped_share']):.1f}%"]
-        if table in thesis.TABLES:
+        if table in published.TABLES:
             cells += ([f"{theirs['average_time']}", f"{theirs['best_performance']} "
                        f"({theirs['optimal_distance']})", f"{theirs['episodes_to_best']}"]
                       if theirs else ["", "", ""])
@@ -180,7 +181,7 @@ def _show(args) -> int:
     widths = [max(len(r[i]) for r in rows + [header]) for i in range(len(header))]
     m = res.manifest
     print(f"{m['name']}: {m['trials']} trials x {m['episodes']} episodes per point, seed "
-          f"{m['seed']}" + (f"; beside {table} of the thesis" if table in thesis.TABLES
+          f"{m['seed']}" + (f"; beside {table} of the thesis" if table in published.TABLES
                             else ""))
     for r in [header] + rows:
         print("  ".join(c.rjust(w) for c, w in zip(r, widths)))
@@ -197,7 +198,7 @@ def _plot(args) -> int:
 
 
 def _transfer(args) -> int:
-    from gridjax import transfer
+    from gridjax.thesis import transfer
 
     given = {key: getattr(args, key) for key in (
         "pairs", "train_episodes", "eval_episodes", "size", "density", "variant",
@@ -241,7 +242,7 @@ def _transfer(args) -> int:
 
 
 def build_parser() -> argparse.ArgumentParser:
-    from gridjax import report
+    from gridjax.thesis import report
 
     parser = argparse.ArgumentParser(
         prog="gridjax", description="Tabular reinforcement learning on gridworlds, in JAX.")

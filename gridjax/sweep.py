@@ -36,9 +36,10 @@ import jax.numpy as jnp
 import numpy as np
 
 from gridjax import config as configs
-from gridjax import executables, maps, plots, pool, results
+from gridjax import maps, plots, pool, results
 from gridjax.agents import Agent
 from gridjax.env import GridWorld
+from gridjax.pool import executables
 
 DEFAULT_LANES = 128
 DEFAULT_NARROWEST = 8

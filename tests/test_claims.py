@@ -5,7 +5,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from gridjax import claims, results, thesis
+from gridjax import results
+from gridjax.thesis import claims, published
 
 HQ = {f"hq-{variant}-{end}": {"name": "hierarchical", "variant": variant,
                               "termination": f"goal_{end}"}
@@ -14,8 +15,8 @@ QL = {f"ql-{variant}": {"name": "qlambda", "variant": variant}
       for variant in ("thesis", "described")}
 
 
-def claim(result: str, kind: str) -> thesis.Claim:
-    return next(c for c in thesis.CLAIMS if c.result == result and c.kind == kind)
+def claim(result: str, kind: str) -> published.Claim:
+    return next(c for c in published.CLAIMS if c.result == result and c.kind == kind)
 
 
 def made(tables: dict, param: str, means: dict, trials: int = 30, spread: float = 0.03,

@@ -8,7 +8,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from gridjax import executables
+from gridjax.pool import executables
 
 DOUBLE = jax.jit(lambda x: 2 * x)
 

@@ -10,7 +10,8 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from gridjax import agents, executables, maps, pool
+from gridjax import agents, maps, pool
+from gridjax.pool import executables, planning, program, runner
 from gridjax.env import EnvParams
 from gridjax.trial import Trial
 
@@ -97,9 +98,9 @@ def test_a_dynamic_trial_draws_the_maps_its_environment_would_in_a_pool():
 
 def test_lanes_take_the_jobs_of_highest_priority_first_and_no_result_changes():
     for xp in (jnp, np):  # in a program, and on the host
-        order = pool._order(xp.array([3, 9, 3, 7, 9, 1]), 5, 6, xp=xp)  # the last: padding
+        order = program.job_order(xp.array([3, 9, 3, 7, 9, 1]), 5, 6, xp=xp)  # the last: padding
         np.testing.assert_array_equal(np.asarray(order), [1, 4, 3, 0, 2, 5])
-        np.testing.assert_array_equal(np.asarray(pool._order(None, 2, 4, xp=xp)),
+        np.testing.assert_array_equal(np.asarray(program.job_order(None, 2, 4, xp=xp)),
                                       [0, 1, 2, 3])
     some = jobs(7, seed=8)
     plain = pool.run_pool(some, AGENT, EPISODES, 8, 8, dynamic=False, lanes=2, narrowest=1)
@@ -129,8 +130,8 @@ def test_a_reported_pool_goes_to_the_narrowest_width_that_holds_its_busy_lanes(m
     """One job (the other rows padding) on widths 8, 4, 1, with narrower batches taken as
     free to compile: the pool, once a short first segment is timed, goes from 8 lanes to
     1, and the 4-lane batch, never reached, is never compiled."""
-    monkeypatch.setattr(pool, "NARROW_COMPILE_SHARE", 0.0)
-    monkeypatch.setattr(pool, "REPORT_EVERY", 4)  # segments of 16 steps: the job outlasts one
+    monkeypatch.setattr(planning, "NARROW_COMPILE_SHARE", 0.0)
+    monkeypatch.setattr(program, "REPORT_EVERY", 4)  # segments of 16 steps: the job outlasts one
     rows = jobs(16)
     run, seconds = pool.compile_pool(rows, AGENT, EPISODES, 8, 8, dynamic=False, lanes=8,
                                      narrowest=1, report=True)
@@ -150,15 +151,15 @@ def test_pools_sharing_executables_compile_each_piece_once(tmp_path, monkeypatch
     none of the pieces the first compiled (its widest batch, hand-out, narrower batches:
     no start, as it hands out jobs) and gives the same steps; a piece whose claimer gave
     up is compiled by the one that waited for it."""
-    monkeypatch.setattr(pool, "NARROW_COMPILE_SHARE", 0.0)
-    monkeypatch.setattr(pool, "REPORT_EVERY", 4)
+    monkeypatch.setattr(planning, "NARROW_COMPILE_SHARE", 0.0)
+    monkeypatch.setattr(program, "REPORT_EVERY", 4)
     rows = jobs(16)
     compile_ = lambda shared: pool.compile_pool(
         rows, AGENT, EPISODES, 8, 8, dynamic=False, lanes=8, narrowest=1, report=True,
         shared=executables.SharedExecutables(shared))[0]
     lowered = []
-    lower = pool._Reported._lower
-    monkeypatch.setattr(pool._Reported, "_lower",
+    lower = runner.Segmented._lower
+    monkeypatch.setattr(runner.Segmented, "_lower",
                         lambda self, piece: lowered.append(piece) or lower(self, piece))
     first = compile_(tmp_path / "program")
     expected = first(rows, 9)
@@ -229,13 +230,13 @@ def test_a_hand_out_waits_for_the_free_lanes_that_cost_least():
     """k = √(2·r·HAND_OUT_SECONDS / lane-step seconds), hand-computed, within 1 and the
     slots: r = 64 trials in 20,000 steps, and a lane-step of 2r·HAND_OUT_SECONDS/32
     seconds, gives √32 ≈ 5.7."""
-    lane_step_s = 2 * (64 / 20_000) * pool.HAND_OUT_SECONDS / 32
-    assert pool.hand_out_at(64, 20_000, lane_step_s, 32) == 6
-    assert pool.hand_out_at(64, 20_000, lane_step_s, 4) == 4
-    assert pool.hand_out_at(1000, 1000, 3e-8, 16) == 16  # trials of a step: every slot
-    assert pool.hand_out_at(1, 10**6, 1e-6, 8) == 1
-    assert pool.hand_out_at(0, 100, 1e-6, 8) == 1  # no trial has ended yet
-    assert pool.hand_out_slots(16) == 4 and pool.hand_out_slots(2) == 1
+    lane_step_s = 2 * (64 / 20_000) * planning.HAND_OUT_SECONDS / 32
+    assert planning.hand_out_at(64, 20_000, lane_step_s, 32) == 6
+    assert planning.hand_out_at(64, 20_000, lane_step_s, 4) == 4
+    assert planning.hand_out_at(1000, 1000, 3e-8, 16) == 16  # trials of a step: every slot
+    assert planning.hand_out_at(1, 10**6, 1e-6, 8) == 1
+    assert planning.hand_out_at(0, 100, 1e-6, 8) == 1  # no trial has ended yet
+    assert program.hand_out_slots(16) == 4 and program.hand_out_slots(2) == 1
 
 
 def test_a_narrower_batch_holds_the_busy_lanes_it_has_no_room_for_until_lanes_free(
@@ -247,17 +248,17 @@ def test_a_narrower_batch_holds_the_busy_lanes_it_has_no_room_for_until_lanes_fr
     with that batch compiled, narrows once five are busy, holding one on the host, and
     puts it back when a lane is free. Every trial's steps are those of the pool run as
     one program."""
-    monkeypatch.setattr(pool, "NARROW_COMPILE_SHARE", 0.0)
-    monkeypatch.setattr(pool, "REPORT_EVERY", 4)
-    monkeypatch.setattr(pool, "holds", lambda remaining, width: len(remaining) <= width + 1)
+    monkeypatch.setattr(planning, "NARROW_COMPILE_SHARE", 0.0)
+    monkeypatch.setattr(program, "REPORT_EVERY", 4)
+    monkeypatch.setattr(planning, "holds", lambda remaining, width: len(remaining) <= width + 1)
     rows = jobs(16)
     caps = jnp.array([400, 300, 200, 100, 60] + [5] * 11, jnp.int32)
     rows = rows._replace(
         env_params=rows.env_params.replace(max_steps=caps),
         agent_params=rows.agent_params.replace(epsilon=jnp.where(caps > 5, 1.0, 0.1)))
     resumed = []
-    resume = pool._resume_on_host
-    monkeypatch.setattr(pool, "_resume_on_host",
+    resume = runner._resume_on_host
+    monkeypatch.setattr(runner, "_resume_on_host",
                         lambda p, held: resumed.append(held.job.size) or resume(p, held))
     run, _ = pool.compile_pool(rows, AGENT, EPISODES, 8, 8, dynamic=False, lanes=16,
                                narrowest=4, report=True)
@@ -274,14 +275,14 @@ def test_a_batch_holds_busy_lanes_beyond_its_width_that_end_before_its_longest()
     """Hand-computed, on 4 lanes (one lane held at most): the held lane, 5 steps, takes
     the lane that frees first (10 steps) and ends at 15, before the longest (100); one of
     50 steps would end at 106 after a lane of 56."""
-    assert pool.holds([100, 50, 40, 10, 5], 4)
-    assert pool.holds([100, 95, 30, 20, 10], 4)
-    assert pool.holds([100, 60, 58, 50, 45], 4)
-    assert not pool.holds([100, 60, 58, 56, 50], 4)
-    assert not pool.holds([100] * 5, 4)
-    assert not pool.holds([100, 50, 40, 10, 5, 1], 4)  # two lanes to hold: at most one
-    assert pool.holds([100, 50, 40], 4)  # room for all
-    assert pool.holds([1000] + [10] * 9, 8)  # two held, each after a lane of 10
+    assert planning.holds([100, 50, 40, 10, 5], 4)
+    assert planning.holds([100, 95, 30, 20, 10], 4)
+    assert planning.holds([100, 60, 58, 50, 45], 4)
+    assert not planning.holds([100, 60, 58, 56, 50], 4)
+    assert not planning.holds([100] * 5, 4)
+    assert not planning.holds([100, 50, 40, 10, 5, 1], 4)  # two lanes to hold: at most one
+    assert planning.holds([100, 50, 40], 4)  # room for all
+    assert planning.holds([1000] + [10] * 9, 8)  # two held, each after a lane of 10
 
 
 def test_a_busy_lanes_steps_left_are_its_current_episode_then_its_recent_mean():
@@ -297,10 +298,7 @@ def test_a_busy_lanes_steps_left_are_its_current_episode_then_its_recent_mean():
     steps[3, :2] = 100
     lanes = types.SimpleNamespace(episode=np.array([16, 16, 16, 2, 0]), steps=steps,
                                   env=types.SimpleNamespace(time=np.array([25, 40, 0, 7, 1])))
-    run = object.__new__(pool._Reported)
-    run.n_episodes = 20
-    remaining = lambda busy: run._remaining(types.SimpleNamespace(lanes=lanes),
-                                            np.array(busy))
+    remaining = lambda busy: planning.remaining_steps(lanes, np.array(busy), 20)
     np.testing.assert_array_equal(remaining([True, True, True, True, False]),
                                   [55, 400, 120, 100 + 17 * 100])
     np.testing.assert_array_equal(remaining([False, False, False, False, True]),
@@ -309,7 +307,7 @@ def test_a_busy_lanes_steps_left_are_its_current_episode_then_its_recent_mean():
 
 def test_the_plan_of_widths_is_the_quickest_with_compiling():
     """Hand-computed: a lane-step costs 1 µs, widths 32 and 8 below 128."""
-    plan = lambda remaining, compile_s: pool._plan(remaining, 128, (32, 8), 1e-6, compile_s)
+    plan = lambda remaining, compile_s: planning.plan(remaining, 128, (32, 8), 1e-6, compile_s)
     # one long trial, two short: 128 lanes for 1000 steps take 0.128 s, 8 lanes 0.008 s
     assert plan([1000, 10, 10], (0.01, 0.01)) == (8,)
     assert plan([1000, 10, 10], (1.0, 1.0)) == ()

@@ -7,7 +7,8 @@ from pathlib import Path
 
 import pytest
 
-from gridjax import cli, config, report, reproduce, results, thesis, transfer
+from gridjax import cli, config, results
+from gridjax.thesis import published, report, reproduce, transfer
 
 ROOT = Path(__file__).parents[1]
 TINY_SIZE, TINY_STEPS = 8, 40
@@ -44,10 +45,10 @@ def test_every_thesis_config_validates_and_is_reported(capsys):
     configs = reproduce.thesis_configs(ROOT / "sweeps")
     for cfg in configs:
         assert cli.main(["validate", str(ROOT / "sweeps" / f"{cfg.name}.toml")]) == 0
-        assert cfg.trials == thesis.THESIS_TRIALS
+        assert cfg.trials == published.THESIS_TRIALS
     assert "valid" in capsys.readouterr().out
     assert {cfg.name for cfg in configs} == {name for name, _ in report.SECTIONS.values()}
-    assert {claim.result for claim in thesis.CLAIMS} <= set(report.SECTIONS)
+    assert {claim.result for claim in published.CLAIMS} <= set(report.SECTIONS)
 
 
 def test_the_configs_run_both_variants_and_both_hierarchical_endings():
@@ -97,7 +98,7 @@ def test_the_report_of_tiny_results_has_every_section(tiny_run, monkeypatch, cap
     assert "140.5†" in text and "327†" in text  # the thesis's defective entries
     assert "## Differences from the thesis, and its defects" in text
     assert "](results/table_6_1/plots/group0_agent_alpha.png)" in text
-    for claim in thesis.CLAIMS:
+    for claim in published.CLAIMS:
         assert claim.quote in text
 
 
@@ -107,7 +108,7 @@ def test_a_report_of_nothing_says_not_run(tmp_path, capsys):
     text = (tmp_path / "R.md").read_text()
     assert text.count("holds no finished results") == len(report.SECTIONS)
     assert "Not run: `" in text.split("## Knowledge transfer")[1]
-    assert text.count("| **not run** |") == len(thesis.CLAIMS)
+    assert text.count("| **not run** |") == len(published.CLAIMS)
     for result in report.SECTIONS:
         assert f"## {result}\n" in text
 

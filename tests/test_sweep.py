@@ -16,7 +16,8 @@ import jax
 import numpy as np
 import pytest
 
-from gridjax import cli, metrics, pool, results, sweep, thesis
+from gridjax import cli, metrics, pool, results, sweep
+from gridjax.thesis import published
 
 ROOT = Path(__file__).parents[1]
 TINY = """
@@ -235,14 +236,14 @@ def test_writes_are_atomic(tmp_path, monkeypatch):
 
 
 def test_thesis_rows_go_beside_points_with_the_same_parameters():
-    table = thesis.TABLES["Table 6.1"]
+    table = published.TABLES["Table 6.1"]
     getter = lambda row: (lambda path: row[path])
     # All fifteen points: row by row (the α group's best row reappears in the λ group).
-    assert thesis.beside("Table 6.1", [getter(r) for r in table]) == table
+    assert published.beside("Table 6.1", [getter(r) for r in table]) == table
     # Fewer points: the first row that agrees; none for parameters the thesis never ran.
     other = dict(table[9], lam=0.6)
-    assert thesis.beside("Table 6.1", [getter(table[9]), getter(other)]) == [table[3], None]
-    assert thesis.TABLES["Table 6.2"][0]["average_time"] == table[0]["average_time"]
+    assert published.beside("Table 6.1", [getter(table[9]), getter(other)]) == [table[3], None]
+    assert published.TABLES["Table 6.2"][0]["average_time"] == table[0]["average_time"]
 
 
 def test_summary_rows_of_hand_made_steps(tmp_path):

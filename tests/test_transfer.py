@@ -12,7 +12,8 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from gridjax import cli, maps, pool, results, transfer
+from gridjax import cli, maps, pool, results
+from gridjax.thesis import transfer
 from gridjax.metrics import Z_95
 from gridjax.trial import Trial
 
@@ -139,10 +140,10 @@ def test_evaluation_compiles_once_for_a_batch_and_lanes_do_not_matter(experiment
     run = lambda low: transfer.evaluate_pairs(SETTINGS, experiment["grids"],
                                               saved["high_q"], low, lanes=7)
     run(saved["low_q"])  # 7 lanes take the 72 jobs in turn
-    compiled = pool._run_jit._cache_size()
+    compiled = pool.program.run_jit._cache_size()
     for low in (saved["low_q"], saved["low_q"][:, ::-1]):  # own tables, then swapped
         steps, capped, useful_steps, lane_steps = run(low)
-        assert pool._run_jit._cache_size() == compiled
+        assert pool.program.run_jit._cache_size() == compiled
         order = [0, 1, 2, 3] if low is saved["low_q"] else [1, 0, 2, 3]
         np.testing.assert_array_equal(steps, raw["steps"][:, :, order])
         np.testing.assert_array_equal(capped, raw["capped"][:, :, order])

@@ -1,7 +1,7 @@
 """Reproducing the thesis: every sweep config in ``sweeps/`` that names a thesis result (its
 ``thesis`` key) run into ``reproduction/results/<name>/``, resuming what exists, then the
-knowledge-transfer experiment of §5.3 (:mod:`gridjax.transfer`); ``gridjax reproduce`` then
-writes the report (:mod:`gridjax.report`).
+knowledge-transfer experiment of §5.3 (:mod:`gridjax.thesis.transfer`); ``gridjax reproduce`` then
+writes the report (:mod:`gridjax.thesis.report`).
 
 A finished results directory of the same config is kept as it is (its ``chunks/`` need not
 be there: they are not committed); an unfinished one is continued; one from another config
@@ -14,7 +14,8 @@ import json
 from pathlib import Path
 from typing import Callable
 
-from gridjax import config, report, sweep, transfer as transfer_experiment
+from gridjax import config, sweep
+from gridjax.thesis import report, transfer as transfer_experiment
 
 SWEEPS = Path("sweeps")
 TRANSFER = "transfer"
@@ -58,7 +59,7 @@ def run(configs: list[config.Config], out=report.RESULTS_DIR, *, trials: int | N
     """Run each config into ``out/<name>`` (``trials`` per point if given), skipping the
     finished, on one set of :class:`sweep.Workers` (``workers`` of them) so each program
     compiles once, then §5.3's experiment if ``transfer``
-    (:func:`gridjax.transfer.run_default` into ``out/transfer``). ``on_start(name)`` is
+    (:func:`gridjax.thesis.transfer.run_default` into ``out/transfer``). ``on_start(name)`` is
     called before each run and may return the run's ``on_progress`` (see
     :func:`gridjax.sweep.run`). Returns the directories run or kept."""
     out = Path(out)

@@ -1,4 +1,4 @@
-"""The thesis's stated conclusions (:data:`gridjax.thesis.CLAIMS`) checked against a
+"""The thesis's stated conclusions (:data:`gridjax.thesis.published.CLAIMS`) checked against a
 results directory: each claim measured for every agent of its kind in the results (the
 listing's and the text's variant, and for the hierarchical agent both termination rules),
 with a 95 % bootstrap interval over trials, and a verdict by a rule stated in
@@ -18,7 +18,7 @@ import numpy as np
 
 from gridjax import agents
 from gridjax.results import Results
-from gridjax.thesis import Claim
+from gridjax.thesis.published import Claim
 
 REPRODUCED = "reproduced"
 TIED = "reproduced within noise"

@@ -1,11 +1,11 @@
 """Compiled programs shared between the processes of one machine as serialized executables
-(sweep workers running chunks of one pool program, see :class:`gridjax.pool._Reported`).
+(sweep workers running chunks of one pool program, see
+:class:`gridjax.pool.runner.Segmented`).
 
 The first process to need a piece claims it and compiles it; the others wait until it is
-saved and load it. Loading Table 6.1's start and widest batch takes 0.15 s on one core,
-against 1.1-1.3 s to lower them again and find them in JAX's persistent compilation
-cache; and two processes that begin the same program together compile its pieces between
-them. An executable is valid only for the machine and the JAX that made it: a directory of
+saved and load it, which is much quicker than lowering it again to find it in JAX's
+persistent compilation cache (RESULTS.md item 60); and two processes that begin the same
+program together compile its pieces between them. An executable is valid only for the machine and the JAX that made it: a directory of
 them lives as long as its processes (see :class:`gridjax.sweep.Workers`).
 """
 

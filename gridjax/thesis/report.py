@@ -2,11 +2,11 @@
 the results directories alone (``reproduction/results/<config>/``, as ``gridjax
 reproduce`` leaves them).
 
-For every table, the thesis's rows (:data:`gridjax.thesis.TABLES`) beside the measured
+For every table, the thesis's rows (:data:`gridjax.thesis.published.TABLES`) beside the measured
 ones with 95 % intervals and trial counts; for every figure, its caption and set-up, the
 measured curve per agent with the optimal distance, and the plot; for every stated
-conclusion (:data:`gridjax.thesis.CLAIMS`) its measurement and verdict
-(:mod:`gridjax.claims`); then the knowledge-transfer experiment (§5.3) where it was run,
+conclusion (:data:`gridjax.thesis.published.CLAIMS`) its measurement and verdict
+(:mod:`gridjax.thesis.claims`); then the knowledge-transfer experiment (§5.3) where it was run,
 the thesis's defects and gridjax's differences, and how to rerun. A result whose directory
 is missing is reported as not run.
 """
@@ -16,7 +16,8 @@ from __future__ import annotations
 import os
 from pathlib import Path
 
-from gridjax import agents, claims, results, thesis
+from gridjax import agents, results
+from gridjax.thesis import claims, published
 
 RESULTS_DIR = Path("reproduction") / "results"
 OUTPUT = Path("REPRODUCTION.md")
@@ -79,7 +80,7 @@ def render(results_dir=RESULTS_DIR, link_from=Path(".")) -> str:
     for name in dict.fromkeys(config for config, _ in SECTIONS.values()):
         loaded[name], states[name] = _load(results_dir / name)
     outcomes = {result: [claims.check(c, loaded[SECTIONS[result][0]])
-                         for c in thesis.CLAIMS if c.result == result] for result in SECTIONS}
+                         for c in published.CLAIMS if c.result == result] for result in SECTIONS}
     link = lambda path: Path(os.path.relpath(path, link_from)).as_posix()
     parts = [_head(results_dir, link), _summary(outcomes), _rules()]
     for result, (name, kinds) in SECTIONS.items():
@@ -90,7 +91,7 @@ def render(results_dir=RESULTS_DIR, link_from=Path(".")) -> str:
             parts.extend(_claim_text(o) for o in outcomes[result])
             continue
         res = loaded[name]
-        if result in thesis.TABLES:
+        if result in published.TABLES:
             parts.append(_table_section(result, res, kinds, link))
         else:
             parts.append(_figure_section(result, res, kinds, link))
@@ -154,7 +155,7 @@ def _rules() -> str:
 
 
 def _caption(result: str) -> str:
-    figure = thesis.FIGURES.get(result)
+    figure = published.FIGURES.get(result)
     if figure is None:
         return ""
     setup = (f"The thesis's set-up: \"{figure.setup}\"" if figure.setup
@@ -163,8 +164,8 @@ def _caption(result: str) -> str:
 
 
 def _n(trials: int) -> str:
-    reduced = (f", reduced from the thesis's {thesis.THESIS_TRIALS}"
-               if trials < thesis.THESIS_TRIALS else "")
+    reduced = (f", reduced from the thesis's {published.THESIS_TRIALS}"
+               if trials < published.THESIS_TRIALS else "")
     return f"n = {trials} trials per point{reduced}"
 
 
@@ -229,13 +230,13 @@ def beside(table: str, points: list[dict]) -> list[dict | None]:
         mine = [i for i, p in enumerate(points) if p["label"] == label]
         getters = [(lambda params: lambda path: _lookup(params, path))(
             _agent_params(points[i])) for i in mine]
-        for i, row in zip(mine, thesis.beside(table, getters)):
+        for i, row in zip(mine, published.beside(table, getters)):
             rows[i] = row
     return rows
 
 
 def _table_section(result: str, res: results.Results, kinds, link) -> str:
-    keys = [k for k in thesis.TABLES[result][0] if k not in thesis.MEASURES]
+    keys = [k for k in published.TABLES[result][0] if k not in published.MEASURES]
     rows = beside(result, res.points)
     parts = [_settings(res, kinds)]
     for label in _labels(res, kinds):
@@ -259,8 +260,8 @@ def _table_row(table: str, keys: list, point: dict, row: dict, theirs: dict | No
     """A point's row: its parameters, then the thesis's and gridjax's measures side by
     side (the thesis's marked † where it cannot have measured them)."""
     params = _agent_params(point)
-    suspect = lambda column: theirs is not None and thesis.TABLES[table].index(theirs) in (
-        thesis.SUSPECT.get(table, {}).get(column, ()))
+    suspect = lambda column: theirs is not None and published.TABLES[table].index(theirs) in (
+        published.SUSPECT.get(table, {}).get(column, ()))
     given = lambda column: ("—" if theirs is None
                             else f"{theirs[column]}{'†' if suspect(column) else ''}")
     if theirs is None or suspect("average_time"):
@@ -340,8 +341,8 @@ def _claim_text(outcome: claims.Outcome) -> str:
 
 
 def _transfer(results_dir: Path) -> str:
-    """§5.3's experiment (:func:`gridjax.transfer.report_section`), where it was run."""
-    from gridjax import transfer
+    """§5.3's experiment (:func:`gridjax.thesis.transfer.report_section`), where it was run."""
+    from gridjax.thesis import transfer
 
     head = "## Knowledge transfer (§5.3)"
     directory = results_dir / "transfer"
@@ -353,7 +354,7 @@ def _transfer(results_dir: Path) -> str:
 def _defects() -> str:
     lines = ["## Differences from the thesis, and its defects", "",
              "Defects of the thesis that bear on these results:", ""]
-    lines += [f"- **{where}.** {what}" for where, what in thesis.DEFECTS]
+    lines += [f"- **{where}.** {what}" for where, what in published.DEFECTS]
     lines += ["", "How gridjax's measurements differ:", ""]
     lines += [f"- {what}" for what in DIFFERENCES]
     return "\n".join(lines)

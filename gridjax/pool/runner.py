@@ -1,0 +1,328 @@
+"""A pool run from the host in segments (:class:`Segmented`): between two compiled
+segments the host reports progress, hands jobs to free lanes and, once no jobs are left,
+narrows the batch to the widths :mod:`gridjax.pool.planning` chooses, holding the few busy
+lanes a narrower batch has no room for. The compiled loops hold no host callback, so XLA
+may emit them as one kernel (:data:`gridjax.pool.compiler.SMALL_LOOPS_FLAG`) and JAX may
+keep them in its persistent compilation cache."""
+
+from __future__ import annotations
+
+import functools
+import time
+from typing import Callable, NamedTuple
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from gridjax import rng
+from gridjax.pool import executables, planning, program
+from gridjax.pool.program import Jobs, PoolResult, _Pool
+from gridjax.trial import Lane
+from gridjax.validation import check_range
+
+__all__ = ["Segmented", "reporting"]
+
+_progress_sink: list[Callable] = []
+
+def _report(done, useful_steps):
+    for sink in _progress_sink:
+        sink(int(done), int(useful_steps))
+
+
+class reporting:
+    """``with pool.reporting(fn):`` calls ``fn(trials_done, agent_steps)`` during the pools
+    run meanwhile with ``report=True``, every :data:`program.REPORT_EVERY` iterations."""
+
+    def __init__(self, sink: Callable):
+        self.sink = sink
+
+    def __enter__(self):
+        _progress_sink.append(self.sink)
+        return self
+
+    def __exit__(self, *exc):
+        _progress_sink.remove(self.sink)
+
+
+def _zeros_on_host(shape: jax.ShapeDtypeStruct):
+    """Zeros shaped like ``shape``, in NumPy (a key array through its data: the lanes'
+    keys, :data:`gridjax.rng.HASH` keys)."""
+    if jax.dtypes.issubdtype(shape.dtype, jax.dtypes.prng_key):
+        return jax.random.wrap_key_data(np.zeros(shape.shape + (2,), np.uint32),
+                                        impl=rng.HASH)
+    return np.zeros(shape.shape, shape.dtype)
+
+
+def _rows_on_host(x, rows):
+    """``x[rows]`` computed in NumPy (a key array through its data)."""
+    if jax.dtypes.issubdtype(x.dtype, jax.dtypes.prng_key):
+        data = np.asarray(jax.random.key_data(x))[rows]
+        return jax.random.wrap_key_data(data, impl=jax.random.key_impl(x))
+    return np.asarray(x)[rows]
+
+
+def _set_rows_on_host(x, rows, values):
+    """``x`` with ``x[rows] = values``, in NumPy (a key array through its data)."""
+    if jax.dtypes.issubdtype(x.dtype, jax.dtypes.prng_key):
+        data = np.array(jax.random.key_data(x))
+        data[rows] = np.asarray(jax.random.key_data(values))
+        return jax.random.wrap_key_data(data, impl=jax.random.key_impl(x))
+    x = np.array(x)
+    x[rows] = values
+    return x
+
+
+class _Held(NamedTuple):
+    """Busy lanes a narrower batch had no room for, held on the host (their rows) until
+    lanes of the batch come free: ``job`` int32[k], ``lanes`` leaves [k, ...]."""
+    lanes: Lane
+    job: np.ndarray
+
+
+def _narrow_on_host(pool: _Pool, narrower: int, n_episodes: int,
+                    remaining) -> tuple[_Pool, _Held | None]:
+    """:meth:`~gridjax.pool.program._Program.narrow` in NumPy, between two pieces of a
+    :class:`Segmented` pool (nothing to compile, where a piece would be one for each width:
+    RESULTS.md item 56); busy lanes beyond ``narrower``, those
+    with the fewest ``remaining`` steps (one per busy lane), are held (else ``None``)."""
+    job = np.asarray(pool.job)
+    busy = np.flatnonzero(job >= 0)
+    held = None
+    if busy.size > narrower:
+        longest_first = busy[np.argsort(-np.asarray(remaining), kind="stable")]
+        busy, rest = np.sort(longest_first[:narrower]), longest_first[narrower:]
+        held = _Held(jax.tree_util.tree_map(lambda x: _rows_on_host(x, rest), pool.lanes),
+                     job[rest])
+    keep = np.pad(busy, (0, narrower - busy.size))
+    live = np.arange(narrower) < busy.size
+    lanes = jax.tree_util.tree_map(lambda x: _rows_on_host(x, keep), pool.lanes)
+    lanes = lanes._replace(episode=np.where(live, lanes.episode, n_episodes),
+                           waiting=lanes.waiting & live)
+    return (pool._replace(lanes=lanes, job=np.where(live, job[keep], -1).astype(job.dtype)),
+            held)
+
+
+def _resume_on_host(pool: _Pool, held: _Held) -> tuple[_Pool, _Held | None]:
+    """Held lanes put back into the pool's free lanes, as many as are free; those left
+    (else ``None``)."""
+    job = np.array(pool.job)
+    free = np.flatnonzero(job < 0)[:held.job.size]
+    n = free.size
+    job[free] = held.job[:n]
+    lanes = jax.tree_util.tree_map(lambda x, rows: _set_rows_on_host(x, free, rows[:n]),
+                                   pool.lanes, held.lanes)
+    rest = None if n == held.job.size else _Held(
+        jax.tree_util.tree_map(lambda rows: rows[n:], held.lanes), held.job[n:])
+    return pool._replace(lanes=lanes, job=job), rest
+
+
+class Segmented:
+    """A pool run from the host in segments, reporting progress after each to the
+    :class:`reporting` sinks.
+
+    The pool's start, widest batch and hand-out (when it has more rows than lanes) are
+    compiled ahead of time, for jobs shaped like ``jobs`` (or the first jobs run). While
+    jobs are left, free lanes take them between segments (:func:`planning.hand_out_at`).
+    When no jobs are left, the busy lanes may go on, gathered on the host, at a narrower
+    width that holds them (with a few of the shortest held on the host until lanes come
+    free, see :func:`planning.holds`), compiled when first reached: after each segment,
+    the pool takes the widths that finish soonest (:func:`planning.plan`), from what each
+    busy lane's trial has left (:func:`planning.remaining_steps`), the seconds a lane-step
+    took in the last segment and the seconds a width not compiled would take to compile.
+    A short tail then stays wide, and a long one (trials stuck for all their episodes)
+    narrows. ``compile_s`` counts every compile's seconds. With ``shared``
+    (:class:`executables.SharedExecutables`), processes running the same program compile
+    each piece once between them."""
+
+    def __init__(self, static: dict, jobs: Jobs = None,
+                 shared: executables.SharedExecutables | None = None):
+        self.widths, self.n_episodes = static["widths"], static["n_episodes"]
+        begin, segment, hand_out, result = (functools.partial(f, **static)
+                                             for f in program.PIECES)
+        self.begin, self.hand_out = begin, hand_out
+        self.pieces = {piece: f for i in range(len(self.widths)) for piece, f in (
+            (("segment", i), functools.partial(segment, index=i)), (("result", i), result))}
+        self.shared = shared
+        self.compile_s, self._lowering, self._narrow_compile_s = 0.0, None, 0.0
+        if jobs is not None:
+            self._compile(jobs)
+
+    def _compile(self, jobs: Jobs) -> None:
+        """The widest batch and the hand-out, or the start for a pool that hands out no
+        jobs (see :meth:`_begun`), compiled (or loaded from ``shared``: of the pieces
+        another process has claimed, this one compiles none, and waits for them only once
+        it has compiled those it claimed)."""
+        started = time.perf_counter()
+        self._traced_begin = self.begin.func.trace(jobs, jnp.int32(0), **self.begin.keywords)
+        self._lowering = (self._traced_begin.out_info, jobs)
+        self._hands_out = self.widths[0] < jobs.key.shape[0]
+        # the widest batch first, each claimed as the last is done: two processes
+        # beginning together split the widest batch from the rest
+        eager = [("segment", 0), ("hand_out", 0) if self._hands_out else ("begin", 0)]
+        compile_s, claimed_elsewhere = 0.0, []
+        for piece in eager:
+            if self.shared is None or self.shared.claim(piece):
+                compile_s += self._obtain(piece, claimed=True)
+            else:
+                claimed_elsewhere.append(piece)
+        for piece in claimed_elsewhere:
+            compile_s += self._obtain(piece, claimed=False)
+        self.compile_s += time.perf_counter() - started
+        self._narrow_compile_s = planning.NARROW_COMPILE_SHARE * compile_s
+
+    def _obtain(self, piece: tuple, claimed: bool) -> float:
+        """``piece`` compiled here if ``claimed`` (then saved to ``shared``, unless JAX's
+        persistent cache gave it: :func:`executables.compile_to_share`), else loaded
+        from ``shared`` once the process that claimed it has saved it (compiled here if it
+        gave up), and kept; returns the seconds its compile took where it was compiled."""
+        loaded = None if claimed else self.shared.load(piece)
+        if loaded is not None:
+            compiled, seconds = loaded
+        else:
+            started = time.perf_counter()
+            try:
+                compiled, sharable = executables.compile_to_share(self._lower(piece))
+            except BaseException:
+                if self.shared is not None:
+                    self.shared.give_up(piece)
+                raise
+            seconds = time.perf_counter() - started
+            if self.shared is not None:  # one the persistent cache gave: the others too
+                if sharable:
+                    self.shared.save(piece, compiled, seconds)
+                else:
+                    self.shared.give_up(piece)
+        if piece[0] == "begin":
+            self.begin = compiled
+        elif piece[0] == "hand_out":
+            self.hand_out = compiled
+        else:
+            self.pieces[piece] = compiled
+        return seconds
+
+    def _lower(self, piece: tuple):
+        """``piece`` lowered: the start, the hand-out, or a segment or the result at
+        ``widths[index]``, for the pool gathered to that width."""
+        pool, jobs = self._lowering
+        name, index = piece
+        if name == "begin":
+            return self._traced_begin.lower()
+        if name == "hand_out":
+            return self.hand_out.func.lower(pool, jobs, jnp.int32(0), **self.hand_out.keywords)
+        if index:  # as gathered on the host
+            lanes, job = jax.tree_util.tree_map(
+                lambda x: jax.ShapeDtypeStruct((self.widths[index],) + x.shape[1:], x.dtype),
+                (pool.lanes, pool.job))
+            pool = pool._replace(lanes=lanes, job=job)
+        f = self.pieces[piece]
+        args = ((pool, jobs, jnp.int32(0), jnp.int32(0), jnp.int32(0)) if name == "segment"
+                else (pool, jnp.float32(0)))
+        return f.func.lower(*args, **f.keywords)
+
+    def _compiled(self, piece: tuple) -> bool:
+        return not isinstance(self.pieces[piece], functools.partial)
+
+    def _loadable(self, piece: tuple) -> bool:
+        """Whether ``piece`` is compiled, here or in ``shared``."""
+        return self._compiled(piece) or (self.shared is not None and self.shared.has(piece))
+
+    def _piece(self, name: str, index: int):
+        """A segment or the result at ``widths[index]``, compiled now (or loaded) if it
+        has not been (a segment's compile seconds become the estimate for the next
+        width)."""
+        piece = (name, index)
+        if not self._compiled(piece):
+            started = time.perf_counter()
+            seconds = self._obtain(piece, self.shared is None or self.shared.claim(piece))
+            self.compile_s += time.perf_counter() - started
+            if name == "segment":
+                self._narrow_compile_s = seconds
+        return self.pieces[piece]
+
+    def _begun(self, jobs: Jobs, n_jobs: int) -> _Pool:
+        """The pool begun on its first jobs: by its start, or, in a pool that hands out
+        jobs, by hand-outs to lanes all free: one piece fewer to compile, where the
+        start's compile costs far more than the hand-outs' run (RESULTS.md item 57)."""
+        if not self._hands_out:
+            return self.begin(jobs, jnp.int32(n_jobs))
+        shapes, _ = self._lowering
+        width = self.widths[0]
+        # idle lanes (their trials over), with the first job's parameters: they are checked
+        first = lambda tree: jax.tree_util.tree_map(
+            lambda x: _rows_on_host(x, np.zeros(width, int)), tree)
+        pool = jax.tree_util.tree_map(_zeros_on_host, shapes._replace(
+            lanes=shapes.lanes._replace(agent_params=None, env_params=None)))
+        pool = pool._replace(
+            lanes=pool.lanes._replace(episode=np.full(width, self.n_episodes, np.int32),
+                                      agent_params=first(jobs.agent_params),
+                                      env_params=first(jobs.env_params)),
+            job=np.full(width, -1, np.int32),
+            order=program.job_order(jobs.priority, n_jobs, jobs.key.shape[0], xp=np))
+        for _ in range(-(-min(n_jobs, width) // program.hand_out_slots(width))):
+            pool = self.hand_out(pool, jobs, jnp.int32(n_jobs))
+        return pool
+
+    def __call__(self, jobs: Jobs, n_jobs) -> PoolResult:
+        check_range("n_jobs", n_jobs, 0, jobs.key.shape[0], integer=True)
+        if self._lowering is None:
+            self._compile(jobs)
+        n_jobs, total = jnp.asarray(n_jobs, jnp.int32), int(n_jobs)
+        pool = self._begun(jobs, total)
+        lane_steps, index, lane_step_s, reported, held = 0.0, 0, 0.0, 0, None
+        wait_for = int(total > self.widths[0])  # jobs left
+        narrower = (self.widths + (0,))[1]  # while jobs are left
+        while True:
+            segment, clock = self._piece("segment", index), int(pool.clock)
+            started = time.perf_counter()
+            pool, done, busy = segment(pool, jobs, n_jobs, jnp.int32(narrower),
+                                       jnp.int32(wait_for))
+            ran = int(pool.clock) - clock
+            lane_steps += ran * self.widths[index]
+            if ran:
+                lane_step_s = (time.perf_counter() - started) / (ran * self.widths[index])
+            busy, done = np.asarray(busy), int(done) - (0 if held is None else held.job.size)
+            # segments that stop for a hand-out are shorter: report as often as before
+            steps_between_reports = program.REPORT_EVERY * program.STEPS_PER_ITERATION
+            if not busy.any() or clock + ran - reported >= steps_between_reports:
+                _report(done, pool.useful_steps)
+                reported = clock + ran
+            if not busy.any() and held is None:
+                return self._piece("result", index)(pool, jnp.float32(lane_steps))
+            if int(pool.next_job) < total:
+                if not busy.all():
+                    pool = self.hand_out(pool, jobs, n_jobs)
+                left = total - int(pool.next_job)
+                wait_for = left and min(left, planning.hand_out_at(
+                    done, int(pool.clock), lane_step_s, program.hand_out_slots(self.widths[0])))
+                continue
+            wait_for = 0
+            if held is not None:
+                pool, held = _resume_on_host(pool, held)
+                if held is not None:
+                    wait_for = 1
+                    continue
+                busy = np.asarray(pool.job) >= 0
+            if not lane_step_s:  # a pool begun on its jobs, at most narrower busy: time one
+                narrower = 0
+                continue
+            candidates = range(index + 1, len(self.widths))
+            remaining = planning.remaining_steps(pool.lanes, busy, self.n_episodes)
+            plan = planning.plan(remaining, self.widths[index],
+                         tuple(self.widths[i] for i in candidates), lane_step_s,
+                         tuple(0.0 if self._loadable(("segment", i)) else self._narrow_compile_s
+                               for i in candidates))
+            n_busy = int(busy.sum())
+            settled = (np.asarray(pool.lanes.episode)[busy] >= planning.SETTLED_EPISODES).all()
+            holding = [width for width in plan if n_busy <= width or planning.holds(remaining, width)
+                       and (settled or self._loadable(("segment", self.widths.index(width))))]
+            if holding:
+                index = self.widths.index(holding[-1])
+                pool, held = _narrow_on_host(pool, self.widths[index], self.n_episodes,
+                                             remaining)
+                wait_for = int(held is not None)
+                n_busy = min(n_busy, self.widths[index])
+            nxt = next((width for width in plan if width < self.widths[index]), 0)
+            # stop where the next width may hold the busy lanes, else at the next trial's
+            # end, to look again
+            narrower = max(nxt, min(nxt + nxt // planning.HELD_SHARE, n_busy - 1))
