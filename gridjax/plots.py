@@ -16,8 +16,9 @@ LOG_SPAN = 20.0
 
 
 def _pyplot():
-    """matplotlib's pyplot, on the Agg backend, imported when a plot is drawn (0.5 s): a
-    sweep draws its plots in its workers, and this process need not import it."""
+    """matplotlib's pyplot, on the Agg backend, imported when a plot is drawn: a sweep
+    draws its plots in its workers, and its own process need not import it (RESULTS.md
+    item 61)."""
     import matplotlib
 
     matplotlib.use("Agg")

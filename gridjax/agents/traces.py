@@ -91,8 +91,8 @@ def empty_dense(size: int) -> DenseTrace:
 def read(q: jax.Array, trace, entries) -> jax.Array:
     """Q at ``entries`` (int32[...]): the trace's value where it holds the entry, else the
     table's. The values a trace holds are finite, so a max of −∞ says it holds none: one
-    reduction over the slots, not two (a bare Q(λ) step at 88 slots 22-45 % quicker, the
-    same at 8 and 16)."""
+    reduction over the slots, not two, which is quicker at many slots (RESULTS.md item
+    59)."""
     entries = jnp.asarray(entries, jnp.int32)
     stored = q[entries]
     if isinstance(trace, DenseTrace):
