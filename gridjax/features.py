@@ -51,17 +51,33 @@ def patch(grid: jax.Array, position, direction, size: int) -> jax.Array:
     chex.assert_rank(grid, 2)
     if size < 1 or size % 2 == 0:
         raise ValueError(f"feature_size: {size} is not an odd integer >= 1")
-    half = size // 2
     obstacles = jnp.pad(grid == maps.OBSTACLE, size, constant_values=True).astype(jnp.int8)
     direction = jnp.asarray(direction, jnp.int32)
-    centred = (direction < 0) | (direction >= len(MOVES))
-    move = jnp.where(centred, 0, jnp.asarray(MOVES)[jnp.clip(direction, 0, 3)])
-    # Corner offset of the window within the padded map, per axis: the listing's xbl.
-    offset = jnp.where(move == 0, -half, jnp.where(move > 0, 1, -size))
-    corner = jnp.asarray(position, jnp.int32) + size + offset
+    corner = _corner(position, direction, size) + size
     window = jax.lax.dynamic_slice(obstacles, (corner[0], corner[1]), (size, size))
-    turns = jnp.where(centred, 0, direction)
+    turns = jnp.where(_centred(direction), 0, direction)
     return window.ravel()[jnp.asarray(_rotations(size))[turns]].reshape(size, size)
+
+
+def _centred(direction) -> jax.Array:
+    return (direction < 0) | (direction >= len(MOVES))
+
+
+def _corner(position, direction, size: int) -> jax.Array:
+    """The cell of the patch's unrotated window with the least row and column (the
+    listing's xbl), which may lie outside the map."""
+    direction = jnp.asarray(direction, jnp.int32)
+    move = jnp.where(_centred(direction), 0, jnp.asarray(MOVES)[jnp.clip(direction, 0, 3)])
+    offset = jnp.where(move == 0, -(size // 2), jnp.where(move > 0, 1, -size))
+    return jnp.asarray(position, jnp.int32) + offset
+
+
+def in_patch(cell, position, direction, size: int) -> jax.Array:
+    """Whether ``cell`` lies within the patch :func:`patch` reads at ``position`` in
+    ``direction``: bool."""
+    corner = _corner(position, direction, size)
+    cell = jnp.asarray(cell, jnp.int32)
+    return ((cell >= corner) & (cell < corner + size)).all()
 
 
 def feature_index(area: jax.Array) -> jax.Array:

@@ -6,7 +6,10 @@
 - ``"feature"``: Q(λ) over the F×F patch around the agent (A.2.10 'FB').
 - ``"hierarchical"``: high-level Q(λ) on the grid reduced by R, low-level feature learner on
   the patch in front in the desired direction (A.2.10 'HQ'); ``high=dict(...)`` and
-  ``low=dict(...)`` hold each level's α, λ, γ, ε.
+  ``low=dict(...)`` hold each level's α, λ, γ, ε; ``low_reward`` (a name of
+  ``LOW_REWARDS`` or a dict of :class:`LowReward`'s magnitudes) and ``redirect_after`` are
+  its other parameters, and ``HQ_OPTIONS`` its readings of what the text leaves open (see
+  :mod:`gridjax.agents.hierarchical`).
 
 ``variant="thesis"`` reproduces Appendix A's listing, quirks included; ``"described"`` does
 what Chapters IV and VI describe. Each quirk is a named boolean option (see ``QUIRKS``), so a
@@ -26,7 +29,8 @@ import jax
 from gridjax import features, maps
 from gridjax.agents import traces
 from gridjax.agents.feature import FeatureAgent
-from gridjax.agents.hierarchical import HierarchicalAgent, HQParams
+from gridjax.agents.hierarchical import (HIGH_REWARDS, LOW_ACTIONS, LOW_REWARDS,
+                                         HierarchicalAgent, HQParams, LowReward, low_states)
 from gridjax.agents.penalty_value import INIT_VALUES, PenaltyValueAgent, PVParams
 from gridjax.agents.qlambda import CellAgent
 from gridjax.agents.tabular import QParams, TabularQ
@@ -46,6 +50,15 @@ QUIRKS = {
     "low_reward_as_coded": "HQ's low reward is 5*r + (direction == low action) + bonus",
     "bonus_after_high_update": "HQ's better-block bonus is computed too late: always 0",
 }
+HQ_OPTIONS = {
+    "high_reward": HIGH_REWARDS,
+    "redirect_on_collision": (False, True),
+    "low_sees_goal": (False, True),
+    "low_actions": LOW_ACTIONS,
+    "clear_low_traces_on_block": (False, True),
+}
+"""The hierarchical agent's readings of the text, each option's values, the variants'
+first."""
 _AGENT_QUIRKS = {
     "qlambda": ("keep_traces_between_episodes", "cap_counts_extra_step"),
     "forgetting": ("keep_traces_between_episodes", "cap_counts_extra_step"),
@@ -110,6 +123,9 @@ class Agent:
             return CellAgent(height, width, table(height * width, self.capacities[0],
                                                   minimise=fq, forgetting=fq))
         feature_states = 2 ** (o["feature_size"] ** 2)
+        if self.name == "hierarchical":
+            feature_states = low_states(o["feature_size"], o["low_sees_goal"],
+                                        o["low_actions"] == "absolute")
         low = table(feature_states, self.capacities[-1],
                     exploration_picks_first_action=o["exploration_picks_first_action"])
         if self.name == "feature":
@@ -119,7 +135,8 @@ class Agent:
             height, width, o["reduction"], o["feature_size"],
             high=table(reduced[0] * reduced[1], self.capacities[0]), low=low,
             **{name: o[name] for name in ("no_wrap_around", "first_action_north",
-                                          "low_reward_as_coded", "bonus_after_high_update")})
+                                          "low_reward_as_coded", "bonus_after_high_update",
+                                          *HQ_OPTIONS)})
 
 
 jax.tree_util.register_dataclass(Agent, data_fields=["params"],
@@ -165,22 +182,29 @@ def make(name: str, variant: str = "thesis", **kwargs) -> Agent:
         options["feature_size"] = 3
     if name == "penalty_value":
         options["init_values"] = "manhattan"
+    if name == "hierarchical":
+        options.update({key: values[0] for key, values in HQ_OPTIONS.items()})
     given = {key: kwargs.pop(key) for key in list(kwargs) if key in options}
     for key, value in given.items():
-        if key in QUIRKS and not isinstance(value, bool):
+        if (key in QUIRKS or HQ_OPTIONS.get(key) == (False, True)) and not isinstance(
+                value, bool):
             raise ValueError(f"{key}: {value!r} is not a bool")
     options.update(given)
     _check_options(options)
 
     if name == "hierarchical":
         levels = {level: kwargs.pop(level, {}) for level in ("high", "low")}
+        low_reward = _low_reward(kwargs.pop("low_reward", None),
+                                 options["low_reward_as_coded"])
+        redirect_after = kwargs.pop("redirect_after", 0)
         if kwargs:
             raise ValueError(f"hierarchical: unknown parameter or option "
                              f"{sorted(kwargs)[0]!r}; give each level's alpha, lam, gamma, "
-                             f"epsilon as high=dict(...) and low=dict(...), options "
-                             f"{tuple(options)}")
+                             f"epsilon as high=dict(...) and low=dict(...), parameters "
+                             f"low_reward, redirect_after, options {tuple(options)}")
         params = HQParams(**{level: _take(f"hierarchical.{level}", given, _Q_DEFAULTS, QParams)
-                             for level, given in levels.items()})
+                             for level, given in levels.items()},
+                          low_reward=low_reward, redirect_after=redirect_after)
         capacities = (_capacity(params.high, options["trace"]),
                       _capacity(params.low, options["trace"]))
     else:
@@ -196,7 +220,29 @@ def make(name: str, variant: str = "thesis", **kwargs) -> Agent:
                  options=tuple(sorted(options.items())), capacities=capacities)
 
 
+def _low_reward(given, as_coded: bool) -> LowReward:
+    """HQ's low-level reward magnitudes: §6.3's, a name of ``LOW_REWARDS``, or a dict of
+    magnitudes (the others §6.3's)."""
+    if given is None:
+        return LOW_REWARDS["better_block"]
+    if as_coded:
+        raise ValueError("low_reward: the listing's low-level reward (low_reward_as_coded) "
+                         "has no magnitudes to set; give low_reward_as_coded=False")
+    if isinstance(given, str):
+        if given not in LOW_REWARDS:
+            raise ValueError(f"low_reward: {given!r} is not one of {tuple(LOW_REWARDS)} or a "
+                             f"dict of magnitudes")
+        return LOW_REWARDS[given]
+    if not isinstance(given, dict):
+        raise ValueError(f"low_reward: {given!r} is not one of {tuple(LOW_REWARDS)} or a "
+                         f"dict of magnitudes")
+    return _take("low_reward", given, dataclasses.asdict(LowReward()), LowReward)
+
+
 def _check_options(options: dict) -> None:
+    for key in ("high_reward", "low_actions"):
+        if key in options and options[key] not in HQ_OPTIONS[key]:
+            raise ValueError(f"{key}: {options[key]!r} is not one of {HQ_OPTIONS[key]}")
     if options["termination"] not in TERMINATIONS:
         raise ValueError(f"termination: {options['termination']!r} is not one of "
                          f"{TERMINATIONS}")
@@ -216,4 +262,5 @@ def _check_options(options: dict) -> None:
                          f"for a table; use 1, 3 or 5")
 
 
-__all__ = ["AGENTS", "Agent", "HQParams", "PVParams", "QParams", "QUIRKS", "TabularQ", "make"]
+__all__ = ["AGENTS", "Agent", "HQ_OPTIONS", "HQParams", "LOW_REWARDS", "LowReward", "PVParams",
+           "QParams", "QUIRKS", "TabularQ", "make"]

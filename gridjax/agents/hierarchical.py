@@ -1,10 +1,12 @@
 """The hierarchical agent 'HQ' (§4.3–4.4, §6.3, A.2.4, A.2.5, A.2.10).
 
 High level: Q(λ) over the map reduced by R (block = cell // R, A.2.11); its action is a
-desired direction. It learns only when the agent enters a new block, from that step's reward,
-or the goal reward when the new block holds the goal. Low level: the feature learner over the
-F×F patch in front of the agent in the desired direction (A.2.13); its action is relative to
-that direction, and the agent executes it turned by the direction.
+desired direction. It learns, and chooses a direction, when the agent enters a new block
+("it receives reward and state information only upon transition into a new state in the
+reduced state space", §6.3), from that step's reward, or the goal reward when the new block
+holds the goal. Low level: the feature learner over the F×F patch in front of the agent in
+the desired direction (A.2.13); its action is relative to that direction, and the agent
+executes it turned by the direction.
 
 Options (quirks of the listing, all on in the thesis variant):
 - ``no_wrap_around``: the executed action is ``low + direction`` with no wrap-around, so
@@ -12,11 +14,40 @@ Options (quirks of the listing, all on in the thesis variant):
 - ``first_action_north``: StartTrial's low-level EGreedy on the 2-D table always gives
   action 0, executed unturned: every episode's first move is North (quirk 3).
 - ``low_reward_as_coded``: the low-level reward is ``5·r + (direction == previous low
-  action) + bonus``; off: §6.3's −100 for a collision, +5 for entering a block of higher
-  value, −1 otherwise.
+  action) + bonus``; off: the magnitudes of ``HQParams.low_reward``.
 - ``bonus_after_high_update``: the bonus (max Q of the new block − max Q of the old) is
   computed after the high level has moved to the new block, so it is always 0 (quirk 4);
   off: computed before.
+
+Options where the text leaves HQ open (both variants take the first reading named):
+- ``high_reward``: what the high level learns from when it chooses a direction. "step":
+  the last step's reward (A.2.10 as listed); "sum": the rewards summed since the direction
+  was chosen (§6.3's "receives reward ... only upon transition" read as the stay's reward);
+  "discounted": that sum discounted within the stay, Σ γ^i r_i, and the next block's value
+  discounted by γ^k after a k-step stay (semi-Markov Q-learning).
+- ``redirect_on_collision``: the direction is also chosen anew, and the high level learns
+  from a transition to its own block, when a move hits an obstacle ("the low-level agent
+  would attempt to move in that direction unless obstacles were in the way", §4.3.2).
+  ``HQParams.redirect_after`` (traced) does the same after that many steps without a new
+  direction (0: never).
+- ``HQParams.low_reward`` (traced magnitudes, :class:`LowReward`): §6.3's "a large (-100)
+  penalty if a collision with an obstacle results, a small bonus (+5) if the high-level
+  agent detects a transition to a state ... with a higher value function, and a small
+  penalty (-1) on each action that produces no other results", or §4.3.2's "It should be
+  rewarded for travel in the direction chosen by the high-level agent ... heavily penalized
+  for travel in the wrong direction or for impacting obstacles, and slightly penalized for
+  each step taken" (:data:`LOW_REWARDS`).
+- ``low_sees_goal``: the low level's state also says whether the goal lies in its patch
+  (§4.3.2: "the low-level agent could use the state of the nearby environment"); twice
+  the states.
+- ``low_actions``: "relative" (turned by the direction) or "absolute" (executed as chosen;
+  the state then also holds the direction, four times the states: "the low-level agent
+  generates the actions ..., using the output of the high-level RL agent as an additional
+  input", §4.3.2).
+- ``clear_low_traces_on_block``: the low level's trace is cleared on entering a new block,
+  so a block's rewards reach only the actions taken in it (kept: "It is important for
+  correct learning that the low-level agent associates the rewards seen with all actions
+  taken to achieve that reward", §7.2.2).
 """
 
 from __future__ import annotations
@@ -28,29 +59,77 @@ import jax
 import jax.numpy as jnp
 
 from gridjax import features
+from gridjax.agents import traces
 from gridjax.agents.feature import feature_of
 from gridjax.agents.tabular import QParams, Table, TabularQ
 from gridjax.env import NUM_ACTIONS, EnvParams, EnvState
+from gridjax.validation import check_range
 
-COLLISION_REWARD, BETTER_BLOCK_REWARD, STEP_REWARD = -100.0, 5.0, -1.0
-"""§6.3's low-level rewards."""
+HIGH_REWARDS = ("step", "sum", "discounted")
+LOW_ACTIONS = ("relative", "absolute")
+
+
+@chex.dataclass(frozen=True)
+class LowReward:
+    """The low level's reward for a step (unless ``low_reward_as_coded``): ``collision``
+    for a move into an obstacle or off the map; else ``better_block`` for entering a block
+    of higher high-level value; else, by the move against the desired direction,
+    ``forward`` (along it), ``backward`` (against it) or ``sideways`` (across it, or no
+    move). The defaults are §6.3's −100, +5 and −1."""
+    collision: float = -100.0
+    better_block: float = 5.0
+    forward: float = -1.0
+    sideways: float = -1.0
+    backward: float = -1.0
+
+    def __post_init__(self):
+        for name in ("collision", "better_block", "forward", "sideways", "backward"):
+            check_range(f"low_reward.{name}", getattr(self, name))
+
+
+LOW_REWARDS = {
+    "better_block": LowReward(),
+    "direction": LowReward(better_block=15.0, forward=10.0, backward=-50.0),
+}
+"""Named low-level rewards: §6.3's, and §4.3.2's direction-following one (+10 along the
+direction, −50 against it, −1 across it, −100 for a collision, §6.3's +5 on top of a move
+along it for a better block)."""
 
 
 @chex.dataclass(frozen=True)
 class HQParams:
+    """high, low: each level's Q(λ) parameters; low_reward: :class:`LowReward`;
+    redirect_after: int, steps without a new direction after which the high level chooses
+    one in its block (0: never)."""
     high: QParams
     low: QParams
+    low_reward: LowReward
+    redirect_after: int = 0
+
+    def __post_init__(self):
+        check_range("redirect_after", self.redirect_after, 0, integer=True)
 
 
 @chex.dataclass(frozen=True)
 class HQState:
     """high, low: the two learners' tables; direction: int32, the desired direction;
-    position: int32[2], the agent's cell; action: int32, the action to execute."""
+    position: int32[2], the agent's cell; action: int32, the action to execute;
+    stay_reward: float, the high level's reward summed since it chose the direction
+    (``high_reward`` "sum" or "discounted"); stay_steps: int32, steps since then."""
     high: Table
     low: Table
     direction: jax.Array
     position: jax.Array
     action: jax.Array
+    stay_reward: jax.Array
+    stay_steps: jax.Array
+
+
+def low_states(feature_size: int, sees_goal: bool, absolute: bool) -> int:
+    """The low level's states: 2^(F²) patches, ×2 with the goal's presence, ×4 with the
+    direction (absolute actions)."""
+    return 2 ** (feature_size ** 2) * (2 if sees_goal else 1) * (NUM_ACTIONS if absolute
+                                                                  else 1)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -65,6 +144,11 @@ class HierarchicalAgent:
     first_action_north: bool = True
     low_reward_as_coded: bool = True
     bonus_after_high_update: bool = True
+    high_reward: str = "step"
+    redirect_on_collision: bool = False
+    low_sees_goal: bool = False
+    low_actions: str = "relative"
+    clear_low_traces_on_block: bool = False
 
     @property
     def reduced_shape(self) -> tuple[int, int]:
@@ -74,13 +158,35 @@ class HierarchicalAgent:
         block = features.reduce_state(cell, self.reduction)
         return block[0] * self.reduced_shape[1] + block[1]
 
-    def _turn(self, low_action, direction):
+    def _execute(self, low_action, direction):
+        if self.low_actions == "absolute":
+            return low_action
         turned = low_action + direction
         return turned if self.no_wrap_around else turned % NUM_ACTIONS
 
+    def _low_state(self, env_state: EnvState, direction):
+        state = feature_of(env_state, direction, self.feature_size)
+        size = 2 ** (self.feature_size ** 2)
+        if self.low_sees_goal:
+            seen = features.in_patch(env_state.goal, env_state.position, direction,
+                                     self.feature_size)
+            state, size = state + size * seen.astype(jnp.int32), 2 * size
+        if self.low_actions == "absolute":
+            state = state + size * direction
+        return state
+
+    def _low_reward(self, rewards: LowReward, collided, better, move, direction):
+        along = jnp.where(move == direction, rewards.forward,
+                          jnp.where(move == (direction + 2) % NUM_ACTIONS, rewards.backward,
+                                    rewards.sideways))
+        return jnp.where(collided, rewards.collision,
+                         jnp.where(better, rewards.better_block, along))
+
     def init(self, env_state: EnvState) -> HQState:
         return HQState(high=self.high.init(), low=self.low.init(), direction=jnp.int32(0),
-                       position=env_state.position, action=jnp.int32(0))
+                       position=env_state.position, action=jnp.int32(0),
+                       stay_reward=jnp.zeros((), jnp.result_type(float)),
+                       stay_steps=jnp.int32(0))
 
     def start_episode(self, key, state: HQState, params: HQParams,
                       env_state: EnvState) -> HQState:
@@ -88,15 +194,16 @@ class HierarchicalAgent:
         k_high, k_low = jax.random.split(key)
         high = self.high.begin(k_high, state.high, params.high, self._block(env_state.position))
         direction = high.action
-        feature = feature_of(env_state, direction, self.feature_size)
+        low_state = self._low_state(env_state, direction)
         if self.first_action_north:
-            low = self.low.begin(k_low, state.low, params.low, feature, action=0)
+            low = self.low.begin(k_low, state.low, params.low, low_state, action=0)
             action = low.action
         else:
-            low = self.low.begin(k_low, state.low, params.low, feature)
-            action = self._turn(low.action, direction)
-        return HQState(high=high, low=low, direction=direction,
-                       position=env_state.position, action=action)
+            low = self.low.begin(k_low, state.low, params.low, low_state)
+            action = self._execute(low.action, direction)
+        return HQState(high=high, low=low, direction=direction, position=env_state.position,
+                       action=action, stay_reward=jnp.zeros_like(state.stay_reward),
+                       stay_steps=jnp.zeros_like(state.stay_steps))
 
     def step(self, key, state: HQState, params: HQParams, env_state: EnvState, reward,
              env_params: EnvParams, active=True) -> HQState:
@@ -105,11 +212,25 @@ class HierarchicalAgent:
         k_high, k_low = jax.random.split(key)
         block, old_block = self._block(env_state.position), state.high.state
         moved_block = block != old_block
+        collided = (env_state.position == state.position).all() & (
+            state.action < NUM_ACTIONS)
         reward = jnp.where(moved_block & (block == self._block(env_state.goal)),
                            env_params.goal_reward, reward)
-        high = self.high.learn(k_high, state.high, params.high, block, reward,
-                               active & moved_block)
-        direction = jnp.where(moved_block, high.action, state.direction)
+        steps = state.stay_steps + 1
+        redirect = moved_block | ((params.redirect_after > 0)
+                                  & (steps >= params.redirect_after))
+        if self.redirect_on_collision:
+            redirect = redirect | collided
+        high_reward, discount, stay_reward = reward, None, state.stay_reward
+        if self.high_reward == "sum":
+            high_reward = stay_reward = state.stay_reward + reward
+        elif self.high_reward == "discounted":
+            gamma = params.high.gamma
+            high_reward = stay_reward = state.stay_reward + gamma ** (steps - 1) * reward
+            discount = gamma ** steps
+        high = self.high.learn(k_high, state.high, params.high, block, high_reward,
+                               active & redirect, discount)
+        direction = jnp.where(redirect, high.action, state.direction)
         if self.bonus_after_high_update:
             bonus = jnp.zeros_like(reward)
         else:
@@ -118,17 +239,20 @@ class HierarchicalAgent:
         if self.low_reward_as_coded:
             low_reward = 5 * reward + (direction == state.low.action) + bonus
         else:
-            collided = (env_state.position == state.position).all() & (
-                state.action < NUM_ACTIONS)
-            low_reward = jnp.where(collided, COLLISION_REWARD,
-                                   jnp.where(bonus > 0, BETTER_BLOCK_REWARD, STEP_REWARD))
-        feature = feature_of(env_state, direction, self.feature_size)
-        low = self.low.learn(k_low, state.low, params.low, feature,
+            low_reward = self._low_reward(params.low_reward, collided, bonus > 0,
+                                          state.action, state.direction)
+        low = self.low.learn(k_low, state.low, params.low, self._low_state(env_state, direction),
                              jnp.asarray(low_reward, reward.dtype), active)
+        if self.clear_low_traces_on_block:
+            low = low.replace(trace=traces.decay_or_clear(low.trace, False, 1.0,
+                                                          active & moved_block))
         keep = lambda new, old: jnp.where(active, new, old)
         return HQState(high=high, low=low, direction=keep(direction, state.direction),
                        position=keep(env_state.position, state.position),
-                       action=keep(self._turn(low.action, direction), state.action))
+                       action=keep(self._execute(low.action, direction), state.action),
+                       stay_reward=keep(jnp.where(redirect, 0, stay_reward),
+                                        state.stay_reward),
+                       stay_steps=keep(jnp.where(redirect, 0, steps), state.stay_steps))
 
     def end_episode(self, state: HQState, params: HQParams) -> HQState:
         return state
@@ -140,6 +264,6 @@ class HierarchicalAgent:
         return state.action
 
     def values(self, state: HQState) -> tuple[jax.Array, jax.Array]:
-        """(high-level Q as float[H/R, W/R, 4], low-level Q as float[features, 4])."""
+        """(high-level Q as float[H/R, W/R, 4], low-level Q as float[low states, 4])."""
         return (self.high.values(state.high).reshape(*self.reduced_shape, NUM_ACTIONS),
                 self.low.values(state.low))

@@ -134,23 +134,25 @@ class TabularQ:
         return table.replace(q=traces.write_back(table.q, table.trace))
 
     def learn(self, key, table: Table, params: QParams, new_state, reward,
-              active=True) -> Table:
+              active=True, discount=None) -> Table:
         """StepAgent (A.2.10): learn from the step to ``new_state`` and choose the next
         action. With ``active`` false (traced) the table comes back unchanged, at the cost
         of the trace's few entries rather than a copy of Q (Q gains 0·e, the trace is
-        kept)."""
+        kept). ``discount`` replaces γ, in δ and in the trace's decay γλ (a semi-Markov
+        step of k steps: γ^k)."""
+        gamma = params.gamma if discount is None else discount
         new_state = jnp.asarray(new_state, jnp.int32)
         row = self.row(table, new_state)
         new_action = self.choose(key, row, params.epsilon)
         best = self._best(row)
         best = jnp.where(row[new_action] == row[best], new_action, best)
         entry = table.state * NUM_ACTIONS + table.action
-        delta = reward + params.gamma * row[best] - traces.read(table.q, table.trace, entry)
+        delta = reward + gamma * row[best] - traces.read(table.q, table.trace, entry)
         q, trace = traces.update(table.q, table.trace, entry, params.alpha * delta, active)
         visited = table.visited
         if self.forgetting:  # f[s, a] = 1
             visited = visited.at[entry].set(jnp.where(active, table.episodes, visited[entry]))
-        trace = traces.decay_or_clear(trace, new_action == best, params.gamma * params.lam,
+        trace = traces.decay_or_clear(trace, new_action == best, gamma * params.lam,
                                       active)
         keep = lambda new, old: jnp.where(active, new, old)
         return table.replace(q=q, visited=visited, trace=trace,
