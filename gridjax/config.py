@@ -51,6 +51,9 @@ from gridjax import agents, maps
 from gridjax.env import EnvParams, GridWorld
 from gridjax.validation import check_range
 
+__all__ = ["Config", "ENV_DEFAULTS", "ENV_PARAM_KEYS", "from_dict", "load", "MAP_MODES", "Point",
+           "TOP_KEYS", "VARY_KEYS"]
+
 MAP_MODES = {
     "per_trial": "trial i of every point of a group runs on the group's map i (Table 6.1: "
                  "its rows of a group share their maps, each group has its own)",

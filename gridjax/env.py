@@ -37,6 +37,8 @@ from gridjax import features, maps, spaces
 from gridjax.maps import MOVES, NUM_ACTIONS
 from gridjax.validation import check_range, concrete
 
+__all__ = ["EnvParams", "EnvState", "GridWorld", "may_be_dynamic", "OBSERVATIONS"]
+
 
 @chex.dataclass(frozen=True)
 class EnvParams:

@@ -32,6 +32,8 @@ from gymnasium.vector.utils import batch_space
 from gridjax import maps, render
 from gridjax.env import EnvParams, GridWorld, may_be_dynamic
 
+__all__ = ["ENV_ID", "GridWorldEnv", "GridWorldVectorEnv", "RENDER_MODES", "RESET_OPTIONS"]
+
 ENV_ID = "gridjax/GridWorld-v0"
 RESET_OPTIONS = ("new_map", "density", "grid")
 RENDER_MODES = ("human", "rgb_array")

@@ -19,6 +19,11 @@ import numpy as np
 
 from gridjax.validation import check_range
 
+__all__ = ["check_found", "check_playable", "DEFAULT_MAX_ATTEMPTS", "distance_field", "EMPTY",
+           "fill_target", "GENERATORS", "GOAL", "goal_position", "MapSample", "MOVES",
+           "NUM_ACTIONS", "OBSTACLE", "optimal_distance", "parse", "playable", "random_map",
+           "sample_map", "START", "to_text"]
+
 EMPTY = 0
 OBSTACLE = 1
 GOAL = 2

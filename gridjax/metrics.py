@@ -14,6 +14,8 @@ from __future__ import annotations
 
 import numpy as np
 
+__all__ = ["confidence_interval", "summarise", "Z_95"]
+
 Z_95 = 1.959963984540054
 
 

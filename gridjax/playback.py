@@ -13,6 +13,8 @@ import jax.numpy as jnp
 
 from gridjax.env import EnvParams, EnvState, GridWorld, may_be_dynamic
 
+__all__ = ["Episode", "play_episode"]
+
 
 class Episode(NamedTuple):
     """grid: int8[H, W], the episode's map. positions: int32[max_steps + 1, 2], the start

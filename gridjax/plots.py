@@ -12,6 +12,8 @@ import numpy as np
 
 from gridjax import results
 
+__all__ = ["LOG_SPAN", "metric_against", "prepare", "write_all"]
+
 LOG_SPAN = 20.0
 
 

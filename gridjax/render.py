@@ -27,6 +27,9 @@ from matplotlib.patches import Rectangle
 from gridjax import maps, metrics
 from gridjax.maps import MOVES, NUM_ACTIONS
 
+__all__ = ["AGENT", "animate", "CELL_INCHES", "learning_curve", "map_rgb", "PALETTE", "show_map",
+           "trajectory", "value_map"]
+
 PALETTE = np.array([[255, 255, 255],   # EMPTY: white
                     [0, 0, 0],         # OBSTACLE: black
                     [0, 255, 0],       # GOAL: green

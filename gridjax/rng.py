@@ -15,6 +15,8 @@ import jax
 import jax.numpy as jnp
 from jax.extend.random import define_prng_impl
 
+__all__ = ["HASH", "hash_key"]
+
 _GOLDEN = 0x9E3779B9
 _SPLIT, _FOLD, _BITS = 0x85EBCA6B, 0xC2B2AE35, 0x27D4EB2F  # domain constants
 

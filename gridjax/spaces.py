@@ -8,6 +8,8 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+__all__ = ["Box", "Discrete"]
+
 
 class Discrete:
     """The integers ``0 .. n − 1``: a scalar of ``dtype`` (int32)."""

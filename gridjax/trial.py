@@ -14,6 +14,8 @@ from gridjax import maps, rng
 from gridjax.agents import Agent
 from gridjax.env import EnvParams, EnvState, GridWorld
 
+__all__ = ["Lane", "Trial", "TrialResult"]
+
 
 class TrialResult(NamedTuple):
     """steps: int32[n_episodes], steps taken in each episode; optimal: int32, the shortest

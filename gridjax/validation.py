@@ -10,6 +10,8 @@ from __future__ import annotations
 import jax
 import numpy as np
 
+__all__ = ["check_range", "concrete"]
+
 
 def concrete(value):
     """``value`` as a NumPy array, or ``None`` when it is traced or not numeric."""

@@ -8,7 +8,7 @@ from pathlib import Path
 import pytest
 
 from gridjax import cli, config, results
-from gridjax.thesis import published, report, reproduce, transfer
+from gridjax.thesis import published, report, reproduce, transfer, transfer_report
 
 ROOT = Path(__file__).parents[1]
 TINY_SIZE, TINY_STEPS = 8, 40
@@ -132,7 +132,7 @@ def test_the_transfer_experiment_is_run_and_reported_where_it_exists(tmp_path, m
     calls = []
     monkeypatch.setattr(transfer, "run_default",
                         lambda out_dir, trials=None: calls.append((out_dir, trials)))
-    monkeypatch.setattr(transfer, "report_section",
+    monkeypatch.setattr(transfer_report, "report_section",
                         lambda path: f"## Knowledge transfer (§5.3)\n\nswapped low levels in "
                                      f"{path.name}")
     reproduce.run([], tmp_path, trials=3, workers=0)

@@ -13,7 +13,7 @@ import numpy as np
 import pytest
 
 from gridjax import cli, maps, pool, results
-from gridjax.thesis import transfer
+from gridjax.thesis import transfer, transfer_report
 from gridjax.metrics import Z_95
 from gridjax.trial import Trial
 
@@ -230,7 +230,7 @@ def test_verdict_thresholds(d_ci, gain_own, gain_swapped, label):
 
 def test_report_section_renders_every_condition(experiment, tmp_path):
     for path in (experiment["root"], experiment["out"]):
-        text = transfer.report_section(path)
+        text = transfer_report.report_section(path)
         assert text.startswith("## Knowledge transfer (§5.3)")
         for name in transfer.CONDITIONS:
             assert f"| {name} | {transfer.CONDITION_TEXT[name]} |" in text
@@ -239,7 +239,7 @@ def test_report_section_renders_every_condition(experiment, tmp_path):
         assert f"**Verdict: {experiment['summary']['verdict']['label']}**" in text
         assert "3 pairs of 10×10 maps" in text
     with pytest.raises(ValueError, match="holds no finished transfer experiment"):
-        transfer.report_section(tmp_path)
+        transfer_report.report_section(tmp_path)
 
 
 def test_a_finished_experiment_is_kept_and_a_stopped_one_resumes_after_training(

@@ -16,6 +16,8 @@ from gridjax import features
 from gridjax.agents.tabular import QParams, Table, TabularQ
 from gridjax.env import EnvParams, EnvState
 
+__all__ = ["feature_of", "FeatureAgent"]
+
 
 def feature_of(env_state: EnvState, direction, size: int) -> jax.Array:
     """The feature index of the patch the agent sees in ``direction`` (DecodeState)."""

@@ -25,6 +25,8 @@ from gridjax import maps
 from gridjax.env import MOVES, EnvParams, EnvState
 from gridjax.validation import check_range
 
+__all__ = ["INIT_VALUES", "OBSTACLE_SCALE", "PenaltyValueAgent", "PVParams", "PVState"]
+
 INIT_VALUES = ("manhattan", "bfs")
 OBSTACLE_SCALE = 100.0
 

@@ -20,6 +20,8 @@ import jax.numpy as jnp
 
 from gridjax import features
 
+__all__ = ["greedy_map", "GreedyMap"]
+
 
 class GreedyMap(NamedTuple):
     """values: float[h, w], the value of each cell's greedy action (of each block for the

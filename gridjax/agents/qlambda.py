@@ -11,6 +11,8 @@ import jax
 from gridjax.agents.tabular import QParams, Table, TabularQ
 from gridjax.env import NUM_ACTIONS, EnvParams, EnvState
 
+__all__ = ["CellAgent"]
+
 
 @dataclasses.dataclass(frozen=True)
 class CellAgent:

@@ -31,6 +31,9 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+__all__ = ["clear", "decay_or_clear", "DenseTrace", "empty_dense", "empty_sparse", "MAX_CAPACITY",
+           "read", "reload", "SparseTrace", "to_dense", "trace_capacity", "update", "write_back"]
+
 MAX_CAPACITY = 4096
 
 

@@ -19,6 +19,8 @@ from pathlib import Path
 import jax
 from jax.experimental import serialize_executable
 
+__all__ = ["CACHE_HIT", "compile_to_share", "POLL_S", "SharedExecutables", "WAIT_S"]
+
 WAIT_S = 600.0
 """Seconds a process waits for a piece another claimed before compiling it itself (a
 process that fails to compile a piece says so at once)."""

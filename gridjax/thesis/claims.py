@@ -20,6 +20,11 @@ from gridjax import agents
 from gridjax.results import Results
 from gridjax.thesis.published import Claim
 
+__all__ = ["best_verdict", "bootstrap", "check", "combine", "DIRECTION", "direction_verdict",
+           "MAGNITUDE_FACTOR", "magnitude_verdict", "Measurement", "MIN_TRIALS", "MIXED",
+           "NOT_REPRODUCED", "NOT_RUN", "ONLY_DESCRIBED", "ONLY_TERMINATION", "ONLY_THESIS",
+           "OPPOSITE", "Outcome", "REPRODUCED", "RESAMPLES", "RULES", "TIED", "TOO_FEW"]
+
 REPRODUCED = "reproduced"
 TIED = "reproduced within noise"
 DIRECTION = "reproduced in direction, not magnitude"

@@ -10,6 +10,9 @@ from __future__ import annotations
 
 import dataclasses
 
+__all__ = ["beside", "Claim", "CLAIM_KINDS", "CLAIMS", "DEFECTS", "Figure", "FIGURES", "MEASURES",
+           "SUSPECT", "TABLES", "THESIS_TRIALS"]
+
 _TABLE_6_1 = [
     (0.1, 0.9, 0.9, 140.5, 37, 27, 238), (0.3, 0.9, 0.9, 101.6, 34, 27, 327),
     (0.5, 0.9, 0.9, 96.6, 34, 27, 68), (0.7, 0.9, 0.9, 73.5, 28, 27, 156),

@@ -17,7 +17,9 @@ import os
 from pathlib import Path
 
 from gridjax import agents, results
-from gridjax.thesis import claims, published
+from gridjax.thesis import claims, published, transfer_report
+
+__all__ = ["beside", "DIFFERENCES", "OUTPUT", "render", "RESULTS_DIR", "SECTIONS", "write"]
 
 RESULTS_DIR = Path("reproduction") / "results"
 OUTPUT = Path("REPRODUCTION.md")
@@ -341,14 +343,12 @@ def _claim_text(outcome: claims.Outcome) -> str:
 
 
 def _transfer(results_dir: Path) -> str:
-    """§5.3's experiment (:func:`gridjax.thesis.transfer.report_section`), where it was run."""
-    from gridjax.thesis import transfer
-
+    """§5.3's experiment (:func:`transfer_report.report_section`), where it was run."""
     head = "## Knowledge transfer (§5.3)"
     directory = results_dir / "transfer"
     if not directory.exists():
         return f"{head}\n\nNot run: `{directory.as_posix()}` does not exist."
-    return transfer.report_section(directory)  # under that same heading
+    return transfer_report.report_section(directory)  # under that same heading
 
 
 def _defects() -> str:

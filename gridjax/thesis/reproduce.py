@@ -17,6 +17,8 @@ from typing import Callable
 from gridjax import config, sweep
 from gridjax.thesis import report, transfer as transfer_experiment
 
+__all__ = ["finished", "run", "select", "SWEEPS", "thesis_configs", "TRANSFER"]
+
 SWEEPS = Path("sweeps")
 TRANSFER = "transfer"
 """The name of §5.3's experiment among the results (``--only transfer``)."""

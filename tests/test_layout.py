@@ -1,0 +1,125 @@
+"""The package's layering (README, "Layout"): imports point only down, the library never
+imports the study, modules stay short, and the API reference builds from the docstrings."""
+
+import ast
+import importlib.util
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parents[1]
+PACKAGE = ROOT / "gridjax"
+
+LAYERS = [
+    # the ground: no gridjax imports
+    ["validation", "rng", "spaces", "metrics", "version", "agents.traces", "pool.compiler",
+     "pool.executables", "pool.planning", "thesis", "thesis.published"],
+    ["maps"],
+    ["features", "results"],
+    ["env", "render"],
+    ["plots", "gymnasium", "playback", "agents.tabular", "agents.penalty_value",
+     "agents.policy"],
+    ["agents.qlambda", "agents.feature"],
+    ["agents.hierarchical"],
+    ["agents"],
+    ["config", "trial"],
+    ["pool.program"],
+    ["pool.runner"],
+    ["pool"],
+    ["gridjax", "workers"],
+    ["sweep"],
+    # the study, on the library
+    ["thesis.claims", "thesis.transfer"],
+    ["thesis.transfer_report"],
+    ["thesis.report"],
+    ["thesis.reproduce"],
+    # the command line, on both
+    ["cli"],
+]
+"""Each module's layer, lowest first (names relative to ``gridjax``; ``gridjax`` is the
+package's ``__init__``): a module imports only modules of lower layers."""
+
+MAX_LINES = 600
+
+
+def module_name(path: Path) -> str:
+    parts = list(path.relative_to(ROOT).with_suffix("").parts)
+    if parts[-1] == "__init__":
+        parts.pop()
+    return ".".join(parts)
+
+
+MODULES = {module_name(path): path for path in sorted(PACKAGE.rglob("*.py"))}
+
+
+def imported(path: Path) -> set[str]:
+    """The gridjax modules ``path`` imports, at its top or inside a function."""
+    found = set()
+    for node in ast.walk(ast.parse(path.read_text())):
+        if isinstance(node, ast.ImportFrom) and node.level == 0 and (
+                node.module or "").startswith("gridjax"):
+            for alias in node.names:
+                name = f"{node.module}.{alias.name}"
+                found.add(name if name in MODULES else node.module)
+        elif isinstance(node, ast.Import):
+            found |= {alias.name for alias in node.names if alias.name.startswith("gridjax")}
+    return found - {module_name(path)}
+
+
+def layer(module: str) -> int:
+    short = "gridjax" if module == "gridjax" else module.removeprefix("gridjax.")
+    return next(i for i, names in enumerate(LAYERS) if short in names)
+
+
+def test_every_module_has_a_layer():
+    placed = {name for names in LAYERS for name in names}
+    short = {"gridjax" if m == "gridjax" else m.removeprefix("gridjax.") for m in MODULES}
+    assert short == placed
+
+
+@pytest.mark.parametrize("module", sorted(MODULES))
+def test_imports_point_down(module):
+    upward = sorted(name for name in imported(MODULES[module]) if layer(name) >= layer(module))
+    assert not upward, f"{module} imports {upward} of its own layer or above"
+
+
+def test_the_library_never_imports_the_study():
+    for module, path in MODULES.items():
+        if module.startswith("gridjax.thesis") or module == "gridjax.cli":
+            continue
+        assert not any(name.startswith("gridjax.thesis") for name in imported(path)), module
+
+
+def test_import_gridjax_loads_nothing_of_the_study():
+    code = ("import sys, gridjax; "
+            "print(sorted(m for m in sys.modules if m.startswith('gridjax.thesis')))")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                         check=True, timeout=120).stdout
+    assert out.strip() == "[]"
+
+
+@pytest.mark.parametrize("module", sorted(MODULES))
+def test_long_modules_say_why(module):
+    path = MODULES[module]
+    if len(path.read_text().splitlines()) > MAX_LINES:
+        doc = ast.get_docstring(ast.parse(path.read_text())) or ""
+        assert f"over {MAX_LINES} lines" in doc, f"{module}: over {MAX_LINES} lines, no reason"
+
+
+@pytest.mark.parametrize("module", sorted(MODULES))
+def test_public_names_are_listed(module):
+    tree = ast.parse(MODULES[module].read_text())
+    assert any(isinstance(node, ast.Assign) and any(
+        getattr(t, "id", None) == "__all__" for t in node.targets) for node in tree.body), (
+        f"{module} has no __all__")
+
+
+def test_the_api_reference_builds_without_warnings(tmp_path):
+    spec = importlib.util.spec_from_file_location("build_api", ROOT / "docs" / "build_api.py")
+    build_api = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(build_api)
+    assert build_api.build(tmp_path) == []
+    for module in MODULES:
+        assert (tmp_path / (module.replace(".", "/") + ".html")).exists(), module
