@@ -12,34 +12,26 @@ import pytest
 ROOT = Path(__file__).resolve().parents[1]
 PACKAGE = ROOT / "gridjax"
 
-LAYERS = [
-    # the ground: no gridjax imports
-    ["validation", "rng", "spaces", "metrics", "version", "agents.traces", "pool.compiler",
-     "pool.executables", "pool.planning", "thesis", "thesis.published"],
-    ["maps"],
-    ["features", "results"],
-    ["env", "render"],
-    ["plots", "gymnasium", "playback", "agents.tabular", "agents.penalty_value",
-     "agents.policy"],
-    ["agents.qlambda", "agents.feature"],
-    ["agents.hierarchical"],
-    ["agents"],
-    ["config", "trial"],
-    ["pool.program"],
-    ["pool.runner"],
-    ["pool"],
-    ["gridjax", "workers"],
-    ["sweep"],
-    # the study, on the library
-    ["thesis.claims", "thesis.transfer"],
-    ["thesis.transfer_report"],
-    ["thesis.report"],
-    ["thesis.reproduce"],
-    # the command line, on both
-    ["cli"],
-]
-"""Each module's layer, lowest first (names relative to ``gridjax``; ``gridjax`` is the
-package's ``__init__``): a module imports only modules of lower layers."""
+def readme_layers() -> list[list[str]]:
+    """The layers of the README's picture ("Layout"), lowest first: each row's modules
+    (its first 40 columns; a row continues on lines that begin with two spaces), names
+    relative to ``gridjax`` (``gridjax`` is the package's ``__init__``)."""
+    text = (ROOT / "README.md").read_text()
+    picture = text[text.index("## Layout"):].split("```\n")[1]
+    rows = []
+    for line in picture.splitlines():
+        if line.startswith("─"):
+            continue
+        names = [n.strip() for n in line[:40].split(",") if n.strip()]
+        if line.startswith("  "):
+            rows[-1] += names
+        else:
+            rows.append(names)
+    return rows[::-1]
+
+
+LAYERS = readme_layers()
+"""Each module's layer: a module imports only modules of lower layers."""
 
 MAX_LINES = 600
 
