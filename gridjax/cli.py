@@ -9,6 +9,7 @@
     gridjax report [DIR] [--output FILE]   REPRODUCTION.md from the results alone
     gridjax map ...           draw a random map
     gridjax transfer [--out DIR] [--pairs N] ...   the knowledge-transfer experiment (§5.3)
+    gridjax hq-study [--out DIR] [--trials N]      which reading of HQ does what it reports
 """
 
 from __future__ import annotations
@@ -142,6 +143,20 @@ def _reproduce(args) -> int:
         for progress in shown:
             progress.close()
     print(f"report in {report.write(args.out, args.report)}")
+    return 0
+
+
+def _hq_study(args) -> int:
+    from gridjax.thesis import hq_study
+
+    _keep_compiled()
+    started = time.perf_counter()
+    step = lambda index, factor, best: print(f"step {index}: {factor}, from {best}",
+                                             flush=True)
+    summary = hq_study.run(args.out, trials=args.trials, workers=args.workers,
+                           on_step=None if args.quiet else step)
+    print(f"best reading: {summary['best']}; {time.perf_counter() - started:.0f} s; "
+          f"table in {Path(args.out) / 'summary.md'}")
     return 0
 
 
@@ -350,6 +365,21 @@ def build_parser() -> argparse.ArgumentParser:
     move.add_argument("--seed", type=int, help="seed (default 0)")
     move.add_argument("--quiet", action="store_true", help="no progress output")
     move.set_defaults(run=_transfer)
+
+    study = commands.add_parser(
+        "hq-study", help="which reading of the hierarchical agent does what the thesis reports",
+        description="Run the readings of the hierarchical agent (its options) one factor at "
+                    "a time from the best so far, on Table 6.3's row and Figure 6.10's sizes "
+                    "beside Q(lambda), into DIR (resuming what is there), and tabulate each "
+                    "reading's distance to the thesis in DIR/summary.md.")
+    study.add_argument("--out", default="reproduction/results/hq_study",
+                       help="results directory (default reproduction/results/hq_study)")
+    study.add_argument("--trials", type=int, default=20,
+                       help="trials per reading and size (default 20)")
+    study.add_argument("--workers", type=int, help="worker processes, one core each (default: "
+                                                   "one per core; 0: run in this process)")
+    study.add_argument("--quiet", action="store_true", help="no progress output")
+    study.set_defaults(run=_hq_study)
     return parser
 
 

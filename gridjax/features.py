@@ -16,6 +16,8 @@ import numpy as np
 from gridjax import maps
 from gridjax.maps import MOVES
 
+__all__ = ["CENTRED", "feature_index", "in_patch", "patch", "reduce_state", "reduced_size"]
+
 CENTRED = -1
 """The direction of a patch centred on the agent (GetArea's Direction 0)."""
 

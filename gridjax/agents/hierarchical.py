@@ -65,6 +65,9 @@ from gridjax.agents.tabular import QParams, Table, TabularQ
 from gridjax.env import NUM_ACTIONS, EnvParams, EnvState
 from gridjax.validation import check_range
 
+__all__ = ["HierarchicalAgent", "HIGH_REWARDS", "HQParams", "HQState", "LOW_ACTIONS",
+           "LOW_REWARDS", "low_states", "LowReward"]
+
 HIGH_REWARDS = ("step", "sum", "discounted")
 LOW_ACTIONS = ("relative", "absolute")
 

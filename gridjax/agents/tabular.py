@@ -24,6 +24,8 @@ from gridjax.agents import traces
 from gridjax.env import NUM_ACTIONS
 from gridjax.validation import check_range
 
+__all__ = ["QParams", "Table", "TabularQ"]
+
 
 @chex.dataclass(frozen=True)
 class QParams:
