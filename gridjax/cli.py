@@ -17,11 +17,15 @@ from __future__ import annotations
 import argparse
 import json
 import os
+import shlex
+import signal
 import sys
 import time
 from pathlib import Path
 
 import gridjax
+
+__all__ = ["CACHE_DIR", "LOG_EVERY_S", "build_parser", "main"]
 
 CACHE_DIR = Path(os.environ.get("GRIDJAX_CACHE", Path.home() / ".cache" / "gridjax" / "xla"))
 LOG_EVERY_S = 5.0
@@ -383,17 +387,41 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
+class _Terminated(KeyboardInterrupt):
+    """SIGTERM (what ``kill``, a batch system's preemption or a container's stop sends),
+    which stops a command as Ctrl-C does."""
+
+
+def _terminate(signum, frame):
+    signal.signal(signal.SIGTERM, signal.SIG_DFL)  # a second one ends the process at once
+    raise _Terminated
+
+
 def main(argv=None) -> int:
+    argv = sys.argv[1:] if argv is None else list(argv)
     args = build_parser().parse_args(argv)
+    again = shlex.join(["gridjax", *argv])
+    previous = signal.signal(signal.SIGTERM, _terminate)
     try:
         return args.run(args)
     except ValueError as error:
         print(f"gridjax: error: {error}", file=sys.stderr)
         return 2
-    except KeyboardInterrupt:
-        print("gridjax: interrupted; run the same command again to continue",
+    except KeyboardInterrupt as error:  # a sweep's says what it saved
+        terminated = isinstance(error, _Terminated) or isinstance(error.__cause__, _Terminated)
+        print(f"gridjax: {'terminated' if terminated else 'interrupted'}"
+              f"{f'; {error}' if str(error) else ''}; to continue, run: {again}",
               file=sys.stderr)
-        return 130
+        return 143 if terminated else 130
+    except Exception as error:
+        from gridjax import sweep
+
+        if not isinstance(error, sweep.Stopped):
+            raise
+        print(f"gridjax: error: {error}: {again}", file=sys.stderr)
+        return 1
+    finally:
+        signal.signal(signal.SIGTERM, previous)
 
 
 if __name__ == "__main__":

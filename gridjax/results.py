@@ -14,8 +14,10 @@ looks complete but is not.
 
 from __future__ import annotations
 
+import contextlib
 import csv
 import dataclasses
+import errno
 import io
 import json
 import os
@@ -26,25 +28,41 @@ import numpy as np
 
 from gridjax import metrics
 
+__all__ = ["SUMMARY_COLUMNS", "Results", "load", "load_arrays", "present", "save_arrays",
+           "summary_rows", "versions", "write_atomic", "write_json", "write_summary"]
+
 SUMMARY_COLUMNS = ("average_time", "best_performance", "episodes_to_best",
                    "trial_best_performance", "trial_episodes_to_best", "optimal_distance",
                    "capped_share")
 
 
 def write_atomic(path, data: bytes | str) -> None:
-    """Write ``data`` to ``path`` through a temporary file in the same directory."""
+    """Write ``data`` to ``path`` through a temporary file in the same directory, removed
+    if the write fails; an error writing it (a full disk) names ``path``."""
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
-    handle, temporary = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.")
+    temporary = None
     try:
+        handle, temporary = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.")
         with os.fdopen(handle, "wb") as file:
             file.write(data.encode() if isinstance(data, str) else data)
             file.flush()
             os.fsync(file.fileno())
         os.replace(temporary, path)
-    except BaseException:
-        os.unlink(temporary)
+    except BaseException as error:
+        if temporary is not None:
+            with contextlib.suppress(FileNotFoundError):  # its directory may have vanished
+                os.unlink(temporary)
+        if isinstance(error, OSError):
+            error.filename = str(path)
         raise
+
+
+def present(directory) -> None:
+    """Raise ``FileNotFoundError`` where ``directory`` is no longer a results directory (it
+    vanished while a sweep ran: writing on would make one that is not)."""
+    if not (Path(directory) / "config.json").is_file():
+        raise FileNotFoundError(errno.ENOENT, "the results directory vanished", str(directory))
 
 
 def save_arrays(path, **arrays) -> None:
@@ -64,9 +82,9 @@ def versions() -> dict:
 
     import jax
 
-    import gridjax
+    from gridjax.version import __version__
 
-    return {"gridjax": gridjax.__version__, "jax": jax.__version__, "numpy": np.__version__,
+    return {"gridjax": __version__, "jax": jax.__version__, "numpy": np.__version__,
             "python": platform.python_version(),
             "machine": f"{platform.machine()}, {jax.devices()[0].device_kind}"}
 

@@ -20,13 +20,8 @@ import dataclasses
 import functools
 import hashlib
 import json
-import multiprocessing
 import os
 import queue
-import resource
-import shutil
-import tempfile
-import threading
 import time
 from pathlib import Path
 from typing import Callable
@@ -37,9 +32,15 @@ import numpy as np
 
 from gridjax import config as configs
 from gridjax import maps, plots, pool, results
+from gridjax import workers as processes
 from gridjax.agents import Agent
 from gridjax.env import GridWorld
 from gridjax.pool import executables
+
+__all__ = ["CHUNK_LANES", "DEFAULT_LANES", "DEFAULT_NARROWEST", "Interrupted", "MAP_BATCH",
+           "MIN_CHUNKS", "NARROW_FROM", "RESULTS_ROOT", "Stopped", "TRACE_CLASSES",
+           "TRACE_SLOTS", "Workers", "config_from_dict", "load_config", "map_keys", "run",
+           "trial_keys"]
 
 DEFAULT_LANES = 128
 DEFAULT_NARROWEST = 8
@@ -48,8 +49,7 @@ NARROW_FROM = 10_000
 costs a second compiled loop, worth it only when the run is long."""
 CHUNK_LANES = 4
 """Jobs per chunk at most, in lanes: a chunk's lanes run about this many trials each (a
-pool's tail idles lanes: in row order, 256 jobs on 128 lanes kept 73 % of lane-steps
-useful, 512 jobs 84 %, 1024 jobs 91 %; longest first, 500 jobs 93 %)."""
+pool's tail idles lanes, a smaller share of a longer pool: RESULTS.md item 62)."""
 MIN_CHUNKS = 2
 """Chunks a program's jobs make at least when it has at least one job per lane, or is the
 only program of its batch (see :func:`_batches`): two workers then share it, which
@@ -61,19 +61,10 @@ TRACE_CLASSES = (8, 16)
 """The trace capacities a point's own is rounded up to, when it fits one: points of one
 kind whose traces are longer share the largest of them (rounded up to a multiple of
 :data:`TRACE_SLOTS`). A short trace is much cheaper per step, a long one about as dear
-whatever its length, and each capacity is a program to compile (5-8 s). A bare Q(λ) step
-on 64 lanes: 59 ns per lane-step at 8 slots, 94 at 12, 215 at 16, 217 at 24, 328 at 88;
-Table 6.1's γ = 0.1 and 0.3 rows, mostly stuck trials, ran on one core in 9 s at 8 slots
-and 11 s at 16 (each with a row or two of short trials beside them), where its γ group
-took 45 s at 24 slots."""
+whatever its length, and each capacity is a program to compile (RESULTS.md item 63)."""
 MAP_BATCH = 64
-"""First maps drawn per call of the compiled map generator: one compile (1.8 s for 32×32)
-serves chunks of every size."""
-START_METHOD = ("forkserver" if "forkserver" in multiprocessing.get_all_start_methods()
-                else "spawn")
-"""How worker processes start: forked from a server that has imported this module (and so
-JAX, whose backend it never starts), where the platform has one; a spawned worker imports
-it itself (1.7 s of CPU each, beside the map drawing of the sweep's start)."""
+"""First maps drawn per call of the compiled map generator: one compile serves chunks of
+every size (RESULTS.md item 64)."""
 RESULTS_ROOT = Path("results")
 
 load_config = configs.load
@@ -193,8 +184,7 @@ def _draw_jobs(root, point_index, group, trial, env_params, mode: str, height: i
     """Jobs' trial keys (their data), first maps and the maps' optimal distances. The maps
     are drawn one after another (``lax.map``): under ``vmap`` each draw's loops (attempts,
     blobs, BFS rings) ran as long as the slowest lane's, with every carry selected per
-    lane; for 64 maps of 32×32 on one core that took 48 against 16 ms, and 2.65 against
-    1.8 s to compile."""
+    lane, slower to run and to compile (RESULTS.md item 66)."""
     env = GridWorld(height, width, generator, max_attempts, dynamic=dynamic)
     sample = jax.lax.map(lambda args: env.draw_map(*args),
                          (map_keys(root, mode, point_index, group, trial), env_params))
@@ -298,168 +288,94 @@ def _run_task(task: _Task, sink: Callable, cache: dict,
              "useful_steps": np.uint64(result.useful_steps),
              "lane_steps": np.float64(result.lane_steps),
              "seconds": np.float64(time.perf_counter() - began - narrower_seconds)}
+    results.present(Path(task.path).parents[1])
     results.save_arrays(Path(task.path), **saved)
     return saved, seconds + narrower_seconds
 
 
-_JAX_SETTINGS = ("jax_enable_x64", "jax_compilation_cache_dir",
-                 "jax_persistent_cache_min_compile_time_secs",
-                 "jax_persistent_cache_min_entry_size_bytes")
-_worker: dict = {}
-
-
-def _jax_settings() -> dict:
-    """This process's JAX settings that workers take."""
-    return {name: getattr(jax.config, name) for name in _JAX_SETTINGS}
-
-
-def _start_worker(cpus, messages, settings: dict, xla_flags: str, shared: str) -> None:
-    """A worker process's start: pinned to one core before JAX starts its backend, so XLA
-    splits no operation across threads (on a batch of small per-lane operations that costs
-    more than it gains: a 128-lane step ran in 36 us on one core against 68 us on two), and
-    with ``xla_flags`` (the ``XLA_FLAGS`` of the process that made the workers, not those
-    of a fork server started before) and XLA's small loops emitted as one kernel
-    (:data:`pool.SMALL_LOOPS_FLAG`); the workers share compiled pieces under ``shared``."""
-    os.sched_setaffinity(0, {cpus.get()})
-    os.environ["XLA_FLAGS"] = pool.with_small_loops(xla_flags)
-    for name, value in settings.items():
-        jax.config.update(name, value)
-    _worker.update(messages=messages, cache={}, shared=Path(shared))
-
-
-def _peak_rss_mb() -> float:
-    """This process's peak resident memory."""
-    return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
-
-
 def _work(task: _Task) -> tuple[dict, float, int, float]:
-    sink = lambda finished, steps: _worker["messages"].put((task.path, finished, steps))
-    saved, seconds = _run_task(task, sink, _worker["cache"], _worker["shared"])
-    return saved, seconds, os.getpid(), _peak_rss_mb()
+    mine = processes.local()
+    sink = lambda finished, steps: mine["messages"].put((task.path, finished, steps))
+    saved, seconds = _run_task(task, sink, mine["cache"], mine["shared"])
+    return saved, seconds, os.getpid(), processes.peak_rss_mb()
 
 
-def default_workers() -> int:
-    """One worker process per core this process may run on."""
-    return len(os.sched_getaffinity(0))
+class Workers(processes.Workers):
+    """Where chunks run (see :class:`workers.Workers`): with ``with Workers(n) as workers:
+    run(cfg, workers=workers)`` sweeps run one after another compile each program once."""
+
+    preload = (__name__,)
 
 
-class Workers:
-    """Where chunks run: in this process (``count=0``) or in ``count`` worker processes,
-    one core each. Each keeps the programs it compiled, so sweeps run one after another
-    with ``with Workers(n) as workers: run(cfg, workers=workers)`` compile each once.
-    Workers share what they compile as executables in a temporary directory, ``shared``,
-    removed at :meth:`close` (see :class:`executables.SharedExecutables`); they take this
-    process's JAX settings, JAX's persistent compilation cache among them where one is
-    configured (``jax_compilation_cache_dir``; the CLI's keeps programs between runs)."""
+class Stopped(Exception):
+    """A sweep that could not go on (a file it could not write, a worker killed); the
+    message names the cause and what is saved, from where the same run continues."""
 
-    def __init__(self, count: int | None = None):
-        count = default_workers() if count is None else count
-        if isinstance(count, bool) or not isinstance(count, int) or count < 0:
-            raise ValueError(f"workers: {count!r} is not 0 (this process) or a count >= 1")
-        self.workers, self.executor, self.cache, self.shared = count, None, {}, None
-        self._starting = None
-        if count:
-            context = multiprocessing.get_context(START_METHOD)
-            if START_METHOD == "forkserver":
-                context.set_forkserver_preload([__name__])
-            cpus = sorted(os.sched_getaffinity(0))
-            self.cpus, self.messages = context.Queue(), context.Queue()
-            for i in range(count):
-                self.cpus.put(cpus[i % len(cpus)])
-            self.settings = _jax_settings()
-            self.shared = tempfile.mkdtemp(prefix="gridjax-executables-")
-            self.executor = concurrent.futures.ProcessPoolExecutor(
-                count, mp_context=context, initializer=_start_worker,
-                initargs=(self.cpus, self.messages, self.settings,
-                          os.environ.get("XLA_FLAGS", ""),  # now, not the fork server's
-                          self.shared))
-            # workers start now, while the first jobs are drawn (the first waits for the
-            # fork server to import this module)
-            self._starting = threading.Thread(target=lambda: [
-                self.executor.submit(os.getpid) for _ in range(count)], daemon=True)
-            self._starting.start()
 
-    def __enter__(self) -> Workers:
-        return self
+class Interrupted(KeyboardInterrupt):
+    """A sweep stopped by an interrupt; the message says how many chunks are saved."""
 
-    def __exit__(self, kind, *rest) -> None:
-        self.close(failed=kind is not None)
 
-    def close(self, failed: bool = False) -> None:
-        if self._starting is not None:
-            self._starting.join()
-            self._starting = None
-        if self.executor is not None:
-            self.executor.shutdown(wait=not failed, cancel_futures=True)
-            self.executor = None
-        if self.shared is not None:
-            shutil.rmtree(self.shared, ignore_errors=True)
-            self.shared = None
+def _schedule(runner: Workers, tasks: list[_Task], draw: Callable, report: Callable):
+    """Yield ``(task, saved, compile seconds, worker, its peak memory in MB)`` as each
+    task ends on ``runner``, each task drawn (``draw(task)``, in this process) before it
+    runs. Workers take one task at a time: the first ``count`` in the order given, then,
+    when one is free, the one :func:`_longest` chooses; the others are drawn meanwhile, in
+    order."""
+    if not runner.workers:
+        for task in tasks:
+            sink = lambda finished, steps, task=task: report(task.path, finished, steps)
+            yield (task, *_run_task(draw(task), sink, runner.cache), os.getpid(),
+                   processes.peak_rss_mb())
+        return
+    running: dict = {}
 
-    def map(self, function: Callable, items):
-        """``map(function, items)`` run in the workers (``function`` at a module's top
-        level), or in this process."""
-        return self.executor.map(function, items) if self.workers else map(function, items)
+    def begin(task: _Task) -> None:
+        task = task if task.drawn is not None else draw(task)
+        running[runner.submit(_work, task)] = task
 
-    def run(self, tasks: list[_Task], draw: Callable, report: Callable):
-        """Yield ``(task, saved, compile seconds, worker, its peak memory in MB)`` as each
-        task ends, each task drawn (``draw(task)``, in this process) before it runs.
-        Workers take one task at a time: the first ``count`` in the order given, then,
-        when one is free, the one :func:`_longest` chooses; the others are drawn
-        meanwhile, in order."""
-        if not self.workers:
-            for task in tasks:
-                sink = lambda finished, steps, task=task: report(task.path, finished, steps)
-                yield (task, *_run_task(draw(task), sink, self.cache), os.getpid(),
-                       _peak_rss_mb())
+    waiting = list(tasks)
+    for task in waiting[:runner.workers]:  # each begins as soon as it is drawn
+        begin(task)
+    waiting = waiting[runner.workers:]
+    seconds: dict[int, float] = {}  # a program's run seconds, from its first chunk
+    held: dict[int, set] = {}  # the programs each worker has run
+    reported: set[str] = set()  # chunks that reported progress: compiled
+    ended: set[str] = set()  # chunks whose result came
+    while running:
+        undrawn = next((i for i, task in enumerate(waiting) if task.drawn is None), None)
+        finished, _ = concurrent.futures.wait(
+            running, timeout=0.25 if undrawn is None else 0,
+            return_when=concurrent.futures.FIRST_COMPLETED)
+        _drain(runner.messages, report, reported, ended)
+        if not finished and undrawn is not None:
+            waiting[undrawn] = draw(waiting[undrawn])
+        for future in finished:
+            task = running.pop(future)
+            saved, compile_s, worker, peak_rss_mb = future.result()
+            ended.add(task.path)
+            seconds.setdefault(task.program, float(saved["seconds"]))
+            held.setdefault(worker, set()).add(task.program)
+            if waiting:  # to the worker now free: the only one not busy
+                compiling = {t.program for t in running.values() if t.path not in reported}
+                begin(waiting.pop(_longest(waiting, seconds, held[worker], compiling)))
+            elif running:  # idle until the others end: ready to draw the plots then
+                runner.submit(plots.prepare)
+            yield task, saved, compile_s, worker, peak_rss_mb
+
+
+def _drain(messages, report: Callable, reported: set, ended: set) -> None:
+    """The workers' progress ``messages`` passed to ``report``, but those of chunks that
+    have ``ended``: a chunk's last message can come after its result, and would count the
+    chunk twice."""
+    while True:
+        try:
+            message = messages.get_nowait()
+        except queue.Empty:
             return
-        running: dict = {}
-
-        def begin(task: _Task) -> None:
-            task = task if task.drawn is not None else draw(task)
-            running[self.executor.submit(_work, task)] = task
-
-        waiting = list(tasks)
-        for task in waiting[:self.workers]:  # each begins as soon as it is drawn
-            begin(task)
-        waiting = waiting[self.workers:]
-        seconds: dict[int, float] = {}  # a program's run seconds, from its first chunk
-        held: dict[int, set] = {}  # the programs each worker has run
-        reported: set[str] = set()  # chunks that reported progress: compiled
-        ended: set[str] = set()  # chunks whose result came
-        while running:
-            undrawn = next((i for i, task in enumerate(waiting) if task.drawn is None), None)
-            finished, _ = concurrent.futures.wait(
-                running, timeout=0.25 if undrawn is None else 0,
-                return_when=concurrent.futures.FIRST_COMPLETED)
-            self._drain(report, reported, ended)
-            if not finished and undrawn is not None:
-                waiting[undrawn] = draw(waiting[undrawn])
-            for future in finished:
-                task = running.pop(future)
-                saved, compile_s, worker, peak_rss_mb = future.result()
-                ended.add(task.path)
-                seconds.setdefault(task.program, float(saved["seconds"]))
-                held.setdefault(worker, set()).add(task.program)
-                if waiting:  # to the worker now free: the only one not busy
-                    compiling = {t.program for t in running.values() if t.path not in reported}
-                    begin(waiting.pop(_longest(waiting, seconds, held[worker], compiling)))
-                elif running:  # idle until the others end: ready to draw the plots then
-                    self.executor.submit(plots.prepare)
-                yield task, saved, compile_s, worker, peak_rss_mb
-
-    def _drain(self, report: Callable, reported: set, ended: set) -> None:
-        """The workers' progress messages passed to ``report``, but those of chunks that
-        have ``ended``: a chunk's last message can come after its result, and would count
-        the chunk twice."""
-        while True:
-            try:
-                message = self.messages.get_nowait()
-            except queue.Empty:
-                return
-            if message[0] not in ended:
-                reported.add(message[0])
-                report(*message)
+        if message[0] not in ended:
+            reported.add(message[0])
+            report(*message)
 
 
 def _longest(waiting: list[_Task], seconds: dict, held: set, compiling: set) -> int:
@@ -480,15 +396,15 @@ def run(cfg: configs.Config, out=None, *, on_progress: Callable | None = None,
     """Run ``cfg`` into ``out`` (default ``results/<name>``), resuming what a previous run
     of the same config left there. Chunks run in ``workers`` processes, one core each
     (default: one per core; 0 runs them in this process; or a :class:`Workers` to share);
-    workers start as new interpreters (:data:`START_METHOD`), so a calling script needs
-    ``if __name__ == "__main__":``.
+    workers start as new interpreters (:data:`workers.START_METHOD`), so a calling script
+    needs ``if __name__ == "__main__":``.
     ``on_progress(trials_done, trials_total, agent_steps)`` is called every few thousand
-    steps. Returns the directory."""
+    steps. Returns the directory. An interrupt raises :class:`Interrupted`, a file unwritable
+    or a worker killed :class:`Stopped`; both stop the workers, keeping finished chunks."""
     out = Path(out) if out is not None else RESULTS_ROOT / cfg.name
-    _claim(out, cfg)
-    runner = workers if isinstance(workers, Workers) else Workers(workers)
     options = dict(lanes=lanes, narrowest=narrowest,
                    chunk_jobs=chunk_jobs or CHUNK_LANES * lanes)
+    runner = None
     total = len(cfg.points()) * cfg.trials
     started = time.perf_counter()
     compile_by_worker: dict[int, float] = {}
@@ -508,6 +424,8 @@ def run(cfg: configs.Config, out=None, *, on_progress: Callable | None = None,
                         + sum(s for _, s in running.values()))
 
     try:
+        _claim(out, cfg)
+        runner = workers if isinstance(workers, Workers) else Workers(workers)
         for batch in _batches(cfg.groups):
             programs = _programs([p for p in cfg.points(kept) if p.group in batch], cfg,
                                  options)
@@ -530,8 +448,8 @@ def run(cfg: configs.Config, out=None, *, on_progress: Callable | None = None,
                     chunk_results.append(saved)
             draw = functools.partial(_draw, programs=programs, cache=runner.cache,
                                      seconds=compile_by_worker)
-            for task, saved, seconds, worker, rss in runner.run(_dealt(tasks, keys), draw,
-                                                                report):
+            for task, saved, seconds, worker, rss in _schedule(runner, _dealt(tasks, keys),
+                                                               draw, report):
                 peak_rss_mb = max(peak_rss_mb, rss)
                 running.pop(task.path, None)
                 chunk_results.append(saved)
@@ -552,6 +470,7 @@ def run(cfg: configs.Config, out=None, *, on_progress: Callable | None = None,
             optimal[saved["point"], saved["trial"]] = saved["optimal"]
         # Workers compile and run side by side: the seconds on the critical path.
         compile_s = max(compile_by_worker.values(), default=0.0)
+        results.present(out)
         _write(out, cfg, points, steps, optimal, dict(
             wall_s=time.perf_counter() - started, compile_s=compile_s,
             run_s=max(run_by_worker.values(), default=0.0), workers=runner.workers,
@@ -559,12 +478,36 @@ def run(cfg: configs.Config, out=None, *, on_progress: Callable | None = None,
             agent_steps=sum(int(s["useful_steps"]) for s in chunk_results),
             lane_steps=sum(float(s["lane_steps"]) for s in chunk_results)),
             runner.map)
-    except BaseException:
-        runner.close(failed=True)
-        raise
+    except BaseException as error:
+        stopped = _stopped(error, cfg, out, kept, options, runner)
+        if stopped is None:
+            raise
+        raise stopped from error
     if runner is not workers:
         runner.close()
     return out
+
+
+def _stopped(error: BaseException, cfg: configs.Config, out: Path, kept: dict,
+             options: dict, runner: Workers | None) -> BaseException | None:
+    """The workers stopped, and what ``error`` ends :func:`run` with, saying what is saved:
+    :class:`Interrupted`, :class:`Stopped`, or ``None`` (``error`` is raised as it is)."""
+    cause = runner.lost() if isinstance(error, concurrent.futures.BrokenExecutor) else None
+    if runner is not None:
+        runner.close(failed=True)
+    if isinstance(error, OSError):
+        cause = f"{error.filename}: {error.strerror}" if error.filename else str(error)
+    if cause is None and not isinstance(error, KeyboardInterrupt):
+        return None
+    saved = len(list((out / "chunks").glob("*.npz")))
+    total = 0
+    for batch in _batches(cfg.groups):  # undecided "best" values at their first
+        programs = _programs([p for p in cfg.points(kept) if p.group in batch], cfg, options)
+        total += sum(len(program.chunks(len(programs) == 1)) for program in programs)
+    if cause is None:
+        return Interrupted(f"{saved} of {total} chunks saved in {out}")
+    return Stopped(f"results: {cause}; {saved} of {total} chunks saved in {out}; run again "
+                   f"to continue once that is mended")
 
 
 def _dealt(tasks: list, keys: list) -> list:

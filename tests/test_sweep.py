@@ -280,12 +280,12 @@ def test_a_free_worker_takes_the_longest_chunk_unless_another_is_compiling_it():
 def test_progress_that_comes_after_its_chunks_result_is_dropped():
     """A chunk's last progress message can come after its result: counted, it would count
     the chunk twice."""
-    workers = sweep.Workers(0)
-    workers.messages = queue.Queue()
+    messages = queue.Queue()
     for message in [("ended.npz", 30, 9000), ("running.npz", 10, 2500)]:
-        workers.messages.put(message)
+        messages.put(message)
     seen, reported = [], set()
-    workers._drain(lambda *message: seen.append(message), reported, ended={"ended.npz"})
+    sweep._drain(messages, lambda *message: seen.append(message), reported,
+                 ended={"ended.npz"})
     assert seen == [("running.npz", 10, 2500)] and reported == {"running.npz"}
 
 
