@@ -41,6 +41,8 @@ def cache(tmp_path_factory):
 def run(cache):
     """Start the small sweep as a command into a directory, on two workers; each of its
     processes is marked by its environment, and any left is killed at the end."""
+    if not Path("/proc/self/environ").exists():
+        pytest.skip("counts processes from /proc")
     marker = f"GRIDJAX_TEST_RUN={uuid.uuid4().hex}"
     env = dict(os.environ, GRIDJAX_CACHE=cache, **dict([marker.split("=")]))
     started = []
