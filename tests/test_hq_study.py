@@ -45,3 +45,13 @@ def test_the_study_runs_one_factor_at_a_time_resumes_and_tabulates(tmp_path):
 def test_the_command_line_names_the_study():
     args = cli.build_parser().parse_args(["hq-study", "--trials", "3", "--quiet"])
     assert args.trials == 3 and args.out == "reproduction/results/hq_study"
+
+
+def test_readings_are_confirmed_with_the_goals_verdicts(tmp_path):
+    summary = hq_study.confirm([{}, {"redirect_after": "10"}], tmp_path, trials=2, workers=0,
+                               scale=SCALE)
+    for row in summary["readings"]:
+        goal = row["goal"]
+        assert goal["average_time"] == (row["average_time"] <= 100)
+        assert goal["met"] == all(v for k, v in goal.items() if k != "met")
+    assert "the goal (average ≤ 100" in (tmp_path / "summary.md").read_text()

@@ -27,8 +27,8 @@ import numpy as np
 from gridjax import config, metrics, results, sweep
 from gridjax.thesis import report, reproduce
 
-__all__ = ["BASE", "distance", "FACTORS", "OUT", "run", "Scale", "summarise_reading",
-           "THESIS"]
+__all__ = ["BASE", "confirm", "distance", "FACTORS", "GOAL", "OUT", "run", "Scale",
+           "summarise_reading", "THESIS"]
 
 OUT = report.RESULTS_DIR / "hq_study"
 
@@ -55,6 +55,10 @@ QLAMBDA = dict(label="qlambda", name="qlambda", variant="described", alpha=0.7, 
 THESIS = dict(average_time=67.9, best=42.0, optimal=29.0, ratio_64=10.0)
 """Table 6.3's row at α_high 0.3, α_low 0.9 (average time, best, its optimal distance) and
 §7.2.2's "improvement of nearly an order of magnitude" over Q(λ) at 64×64."""
+GOAL = dict(average_time=100.0, best=63.0, capped_share=0.01, ratio_64=3.0)
+"""What a reading must do at 100 trials to count as the thesis's HQ: average time and best
+within 1.5× of Table 6.3's (at most), under 1 % of episodes capped, and at 64×64 at least
+3× as fast as Q(λ) on the same maps."""
 
 FACTORS = (
     ("low_reward", {"better_block": {}, "direction": {"low_reward": "direction"},
@@ -193,13 +197,42 @@ def run(out=OUT, *, trials: int = 20, workers: int | None = None, scale: Scale =
     return json.loads((out / "summary.json").read_text())
 
 
+def confirm(readings: list[dict], out=OUT / "confirm", *, trials: int = 100,
+            workers: int | None = None, scale: Scale = Scale()) -> dict:
+    """Run ``readings`` (each factor → value name, as the study's) again at ``trials``
+    trials beside Q(λ) into ``out``, with :data:`GOAL`'s verdicts; write and return the
+    summary (as :func:`run`'s, each reading with its ``goal``)."""
+    out = Path(out)
+    started = time.perf_counter()
+    tables = [_agent(r) for r in readings]
+    with sweep.Workers(workers) as shared:
+        ql = _run(_configs("qlambda", [QLAMBDA], trials, scale)["sizes"], out / "qlambda",
+                  shared)
+        ran = {kind: _run(cfg, out / kind, shared)
+               for kind, cfg in _configs("confirm", tables, trials, scale).items()}
+    rows = []
+    for reading, table in zip(readings, tables):
+        row = summarise_reading(table["label"], ran["table"], ran["sizes"], ql)
+        largest = row["sizes"][max(row["sizes"], key=int)]["ratio"]
+        goal = dict(average_time=row["average_time"] <= GOAL["average_time"],
+                    best=row["best_performance"] <= GOAL["best"],
+                    capped_share=row["capped_share"] < GOAL["capped_share"],
+                    ratio_64=largest >= GOAL["ratio_64"])
+        rows.append(dict(step="confirm", factor="", reading=reading, label=table["label"],
+                         goal=dict(goal, met=all(goal.values())), **row))
+    search = f"the closest readings of the study again, at {trials} trials"
+    _write(out, rows, min(rows, key=lambda r: r["distance"])["reading"], trials, scale,
+           time.perf_counter() - started, search)
+    return json.loads((out / "summary.json").read_text())
+
+
 def _write(out: Path, rows: list[dict], best: dict, trials: int, scale: Scale,
-           wall_s: float) -> None:
+           wall_s: float, search: str = "one factor at a time, in the order of FACTORS, "
+                                          "from the best reading so far") -> None:
     manifests = [json.loads(p.read_text()) for p in sorted(out.glob("**/manifest.json"))]
     summary = dict(
-        trials=trials, scale=dataclasses.asdict(scale), thesis=THESIS, best=_label(best),
-        best_agent=_agent(best),
-        search="one factor at a time, in the order of FACTORS, from the best reading so far",
+        trials=trials, scale=dataclasses.asdict(scale), thesis=THESIS, goal=GOAL,
+        best=_label(best), best_agent=_agent(best), search=search,
         sweeps_wall_s=round(sum(m["wall_s"] for m in manifests), 1),
         this_run_wall_s=round(wall_s, 1), readings=rows)
     results.write_json(out / "summary.json", summary)
@@ -221,6 +254,8 @@ def _flat(row: dict) -> dict:
     flat["ratio_largest_ci_low"], flat["ratio_largest_ci_high"] = largest["ratio_ci"]
     flat["distance"] = row["distance"]
     flat["chosen"] = "chosen_at_step" in row
+    if "goal" in row:
+        flat.update({f"goal_{key}": met for key, met in row["goal"].items()})
     return flat
 
 
@@ -251,5 +286,13 @@ def _markdown(flat: list[dict], summary: dict, scale: Scale) -> str:
         f"per episode over trials, least over episodes. Distance: mean |log| of "
         f"average/optimal against 67.9/29, best/optimal against 42/29 and the ratio to Q(λ) "
         f"at {largest}×{largest} against 10. Best reading: "
-        f"`{summary['best']}`. Sweeps' wall time: {summary['sweeps_wall_s']:.0f} s.", "",
-        *lines, ""])
+        f"`{summary['best']}` (**kept**: the best reading after its step). Sweeps' wall "
+        f"time: {summary['sweeps_wall_s']:.0f} s.", "",
+        *lines, "",
+        *[f"- `{r['label']}`: the goal (average ≤ {GOAL['average_time']:.0f}, best ≤ "
+          f"{GOAL['best']:.0f}, capped < {100 * GOAL['capped_share']:.0f} %, ≥ "
+          f"{GOAL['ratio_64']:.0f}× Q(λ) at {largest}) "
+          + ("met" if r["goal_met"] else "missed: " + ", ".join(
+              key[5:] for key in r if key.startswith("goal_") and key != "goal_met"
+              and not r[key]))
+          for r in flat if "goal_met" in r], ""])
