@@ -6,6 +6,7 @@ slowest trial).
     python benchmarks/throughput.py                       # every workload, full size
     python benchmarks/throughput.py --scale 0.1           # a tenth of the trials
     python benchmarks/throughput.py --workload W1 --json OUT.json
+    python benchmarks/throughput.py --workload W1 --rounding listing   # products rounded
 
 Each workload runs in a fresh process (so its peak memory is its own) as a sweep through
 :func:`gridjax.sweep.run`, and reports useful agent-steps/s (steps the agents took / run
@@ -71,10 +72,16 @@ def _table_6_1() -> dict:
     return raw
 
 
-def run_workload(name: str, scale: float, workers: int | None = None) -> dict:
+def run_workload(name: str, scale: float, workers: int | None = None,
+                 rounding: str | None = None) -> dict:
+    """``name`` run as a sweep; ``rounding``, if given, is every agent's (see
+    :mod:`gridjax.agents.rounding`)."""
     from gridjax import config, results, sweep
 
     raw = workloads(scale)[name]
+    if rounding is not None:
+        for agent in raw["agents"] if "agents" in raw else [raw["agent"]]:
+            agent["rounding"] = rounding
     cfg = config.from_dict(raw)
     with tempfile.TemporaryDirectory() as out:
         started = time.perf_counter()
@@ -85,7 +92,8 @@ def run_workload(name: str, scale: float, workers: int | None = None) -> dict:
     manifest = res.manifest
     rss = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
     figures = {
-        "workload": name, "scale": scale, "points": manifest["points"],
+        "workload": name, "scale": scale, "rounding": rounding or "auto",
+        "points": manifest["points"],
         "trials": manifest["trials"], "episodes": manifest["episodes"],
         "workers": manifest["workers"],
         "total_agent_steps": manifest["agent_steps"], "wall_s": round(wall, 2),
@@ -173,6 +181,8 @@ def main(argv=None) -> int:
                         help="multiply every trial count by this (default 1)")
     parser.add_argument("--workers", type=int, help="sweep worker processes (default: one "
                                                     "per core)")
+    parser.add_argument("--rounding", choices=["auto", "listing", "fused"],
+                        help="every agent's rounding option (default: the agent's own)")
     parser.add_argument("--json", help="write the figures as JSON to this file")
     args = parser.parse_args(argv)
     if args.workload:
@@ -181,7 +191,7 @@ def main(argv=None) -> int:
         elif args.workload == "lock-step":
             figures = run_lockstep(max(2, round(1000 * args.scale)))
         else:
-            figures = run_workload(args.workload, args.scale, args.workers)
+            figures = run_workload(args.workload, args.scale, args.workers, args.rounding)
         figures.setdefault("peak_rss_mb", round(
             resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024, 1))
         if args.json:

@@ -17,7 +17,10 @@ user can switch one at a time; ``termination`` (``"goal_cell"``, or ``"goal_bloc
 episode ends on entering the goal's block of ``reduction`` × ``reduction`` cells, as the
 thesis's hierarchical runs do) is an option of every agent. ``trace`` chooses the trace
 layout of the table agents: ``"sparse"`` (exact to the dtype's resolution), ``"exact"``
-(sparse, sized to evolve bit for bit as a dense trace) or ``"dense"``.
+(sparse, sized to evolve bit for bit as a dense trace) or ``"dense"``; ``rounding`` how
+their updates round (:data:`gridjax.agents.rounding.ROUNDINGS`): by default the thesis
+variant in float64 rounds each product before it is added, as the listing does, and
+everything else as XLA compiles it (a fused multiply-add may round once).
 """
 
 from __future__ import annotations
@@ -33,6 +36,7 @@ from gridjax.agents.hierarchical import (HIGH_REWARDS, LOW_ACTIONS, LOW_REWARDS,
                                          HierarchicalAgent, HQParams, LowReward, low_states)
 from gridjax.agents.penalty_value import INIT_VALUES, PenaltyValueAgent, PVParams
 from gridjax.agents.qlambda import CellAgent
+from gridjax.agents.rounding import ROUNDINGS, rounds_products
 from gridjax.agents.tabular import QParams, TabularQ
 from gridjax.validation import concrete
 
@@ -116,7 +120,8 @@ class Agent:
         def table(n_states, capacity, **kwargs):
             return TabularQ(n_states, keep_traces_between_episodes=o[
                 "keep_traces_between_episodes"], trace="dense" if o["trace"] == "dense"
-                else "sparse", capacity=capacity, **kwargs)
+                else "sparse", capacity=capacity,
+                rounding=rounds_products(o["rounding"], self.variant), **kwargs)
 
         if self.name in ("qlambda", "forgetting"):
             fq = self.name == "forgetting"
@@ -178,6 +183,7 @@ def make(name: str, variant: str = "thesis", **kwargs) -> Agent:
     options["reduction"] = 5
     if name != "penalty_value":
         options["trace"] = "sparse"
+        options["rounding"] = "auto"
     if name in ("feature", "hierarchical"):
         options["feature_size"] = 3
     if name == "penalty_value":
@@ -248,6 +254,8 @@ def _check_options(options: dict) -> None:
                          f"{TERMINATIONS}")
     if "trace" in options and options["trace"] not in TRACES:
         raise ValueError(f"trace: {options['trace']!r} is not one of {TRACES}")
+    if "rounding" in options and options["rounding"] not in ROUNDINGS:
+        raise ValueError(f"rounding: {options['rounding']!r} is not one of {ROUNDINGS}")
     if "init_values" in options and options["init_values"] not in INIT_VALUES:
         raise ValueError(f"init_values: {options['init_values']!r} is not one of "
                          f"{INIT_VALUES}")

@@ -21,6 +21,7 @@ import jax
 import jax.numpy as jnp
 
 from gridjax.agents import traces
+from gridjax.agents.rounding import product
 from gridjax.env import NUM_ACTIONS
 from gridjax.validation import check_range
 
@@ -71,6 +72,9 @@ class TabularQ:
     exploration_picks_first_action: HGreedy's random branch, which draws from
         ``size(V, 3)`` = 1 action of a 2-D table, so it always picks action 0 (quirk 3).
     trace: "sparse" or "dense"; capacity: slots of a sparse trace.
+    rounding: "listing" (each product rounded before it is added, as in the listing),
+        "fused" (as XLA compiles it) or "listing_in_float64" (the listing's in float64);
+        see :mod:`gridjax.agents.rounding`.
     """
     n_states: int
     minimise: bool = False
@@ -79,6 +83,7 @@ class TabularQ:
     exploration_picks_first_action: bool = False
     trace: str = "sparse"
     capacity: int = 32
+    rounding: str = "fused"
 
     @property
     def size(self) -> int:
@@ -91,6 +96,13 @@ class TabularQ:
         return Table(q=jnp.zeros(self.size, dtype), trace=trace,
                      visited=jnp.zeros(self.size if self.forgetting else 0, jnp.int32),
                      episodes=jnp.int32(0), state=jnp.int32(0), action=jnp.int32(0))
+
+    @property
+    def _rounded(self) -> bool:
+        """Whether products are rounded before they are added (static; read when traced,
+        as the dtype is)."""
+        return self.rounding == "listing" or (self.rounding == "listing_in_float64"
+                                              and jnp.result_type(float) == jnp.float64)
 
     def row(self, table: Table, state) -> jax.Array:
         """Q[state, :]."""
@@ -149,8 +161,10 @@ class TabularQ:
         best = self._best(row)
         best = jnp.where(row[new_action] == row[best], new_action, best)
         entry = table.state * NUM_ACTIONS + table.action
-        delta = reward + gamma * row[best] - traces.read(table.q, table.trace, entry)
-        q, trace = traces.update(table.q, table.trace, entry, params.alpha * delta, active)
+        delta = (reward + product(gamma, row[best], self._rounded)
+                 - traces.read(table.q, table.trace, entry))
+        q, trace = traces.update(table.q, table.trace, entry, params.alpha * delta, active,
+                                 self._rounded)
         visited = table.visited
         if self.forgetting:  # f[s, a] = 1
             visited = visited.at[entry].set(jnp.where(active, table.episodes, visited[entry]))

@@ -29,6 +29,8 @@ from typing import NamedTuple
 
 import jax
 import jax.numpy as jnp
+
+from gridjax.agents.rounding import product
 import numpy as np
 
 __all__ = ["clear", "decay_or_clear", "DenseTrace", "empty_dense", "empty_sparse", "MAX_CAPACITY",
@@ -104,10 +106,11 @@ def read(q: jax.Array, trace, entries) -> jax.Array:
     return jnp.where(held > -jnp.inf, held, stored)
 
 
-def update(q: jax.Array, trace, entry, scale, active=True):
+def update(q: jax.Array, trace, entry, scale, active=True, rounded: bool = False):
     """``e[entry] += 1; Q += scale·e`` (A.2.10: an accumulating trace, then the update in
     the listing's order ``V + (α·δ)·e``); returns ``(q, trace)``. With ``active`` false
-    (traced) both come back unchanged.
+    (traced) both come back unchanged; with ``rounded`` (static) each product ``scale·e`` is
+    rounded before it is added, as in the listing (:func:`gridjax.agents.rounding.product`).
 
     A sparse trace puts the entry in its head slot, with the weight and value it had if it
     held it (its old slot then empty, as an unused one: no entry, weight and value 0), else
@@ -118,7 +121,7 @@ def update(q: jax.Array, trace, entry, scale, active=True):
     scale = jnp.where(active, scale, 0)
     if isinstance(trace, DenseTrace):
         weight = trace.weight.at[entry].add(jnp.asarray(active, trace.weight.dtype))
-        return q + scale * weight, DenseTrace(weight)
+        return q + product(scale, weight, rounded), DenseTrace(weight)
     capacity, size = trace.index.shape[0], q.shape[0]
     slots = jnp.arange(capacity)
     head = trace.head
@@ -128,13 +131,14 @@ def update(q: jax.Array, trace, entry, scale, active=True):
     value = jnp.where(present, jnp.where(match, trace.value, -jnp.inf).max(), q[entry])
     leaving = trace.index[head]
     q = q.at[jnp.where(active & (leaving != entry), leaving, size)].set(
-        trace.value[head] + scale * trace.weight[head], mode="drop")
+        trace.value[head] + product(scale, trace.weight[head], rounded), mode="drop")
     at_head = active & (slots == head)
     emptied = active & match
     weights = jnp.where(at_head, weight, jnp.where(emptied, 0, trace.weight))
     return q, SparseTrace(
         jnp.where(at_head, entry, jnp.where(emptied, size, trace.index)), weights,
-        jnp.where(at_head, value, jnp.where(emptied, 0, trace.value)) + scale * weights,
+        jnp.where(at_head, value, jnp.where(emptied, 0, trace.value))
+        + product(scale, weights, rounded),
         (head + active) % capacity)
 
 
