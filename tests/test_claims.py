@@ -154,3 +154,18 @@ def test_the_verdict_rules_by_hand():
                                  claims.ONLY_TERMINATION, claims.ONLY_THESIS,
                                  claims.ONLY_DESCRIBED, claims.MIXED, claims.TOO_FEW,
                                  claims.NOT_RUN}
+
+
+def test_an_unbounded_improvement_is_reported_as_a_speed_up():
+    """Hand-computed: an agent 100 times as slow as its baseline has the improvement
+    1 − 100 = −9900 %; the report gives the speed-up 1 / (1 − improvement) = 0.01×."""
+    from gridjax.thesis import report
+
+    measured = lambda estimate, low, high: report._measured(claim("Figure 6.11", "improvement"),
+                                                            claims.Measurement(
+        label="hq", baseline="ql", variant="thesis", thesis_termination=True, primary=True,
+        estimate=estimate, low=low, high=high, where=0.3, trials=20, verdict=claims.OPPOSITE))
+    assert measured(-99.0, -199.0, -49.0) == (
+        "speed-up 0.010× [0.005, 0.020] at density 0.3: 100 times as slow (n = 20)")
+    assert measured(0.14, 0.05, 0.2).startswith("improvement +14.0 % [+5.0, +20.0]")
+    assert measured(-0.5, -0.8, -0.2).startswith("improvement -50.0 %")

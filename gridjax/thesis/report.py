@@ -19,7 +19,8 @@ from pathlib import Path
 from gridjax import agents, results
 from gridjax.thesis import claims, published, transfer_report
 
-__all__ = ["beside", "DIFFERENCES", "OUTPUT", "render", "RESULTS_DIR", "SECTIONS", "write"]
+__all__ = ["beside", "DIFFERENCES", "OUTPUT", "render", "RESULTS_DIR", "SECTIONS",
+           "UNBOUNDED_BELOW", "write"]
 
 RESULTS_DIR = Path("reproduction") / "results"
 OUTPUT = Path("REPRODUCTION.md")
@@ -151,7 +152,12 @@ def _rules() -> str:
              "index: with maps = \"per_trial\" trial i of every agent at one setting starts "
              "on the same map). Time to completion is a "
              "trial's mean steps per episode. An improvement is 1 − T_agent / T_baseline; a "
-             "ratio T_baseline / T_agent.", ""]
+             "ratio T_baseline / T_agent. An improvement claim is reported as the "
+             "improvement unless the agent is more than twice as slow (an improvement below "
+             f"{UNBOUNDED_BELOW:.0%}, which grows without bound as the agent slows): then as "
+             "the speed-up T_baseline / T_agent, which lies between 0 and ½, its interval "
+             "the improvement's mapped by 1 / (1 − improvement); the verdict is the same "
+             "either way.", ""]
     lines += [f"- **{verdict}**: {rule}" for verdict, rule in claims.RULES.items()]
     return "\n".join(lines)
 
@@ -305,6 +311,11 @@ def _figure_section(result: str, res: results.Results, kinds, link) -> str:
     return "\n\n".join(p for p in parts if p)
 
 
+UNBOUNDED_BELOW = -1.0
+"""An improvement (1 − T_agent / T_baseline) below which the report gives the speed-up
+instead: the agent is then more than twice as slow, and the share has no lower bound."""
+
+
 def _measured(claim, m: claims.Measurement) -> str:
     interval = lambda scale, unit: (f"{m.estimate * scale:+.1f}{unit} [{m.low * scale:+.1f}, "
                                     f"{m.high * scale:+.1f}]")
@@ -325,6 +336,10 @@ def _measured(claim, m: claims.Measurement) -> str:
         first, last = m.where
         return (f"speed-up at {_symbol(claim.param)} {first} over that at {last}: "
                 f"{m.estimate:.2f}× [{m.low:.2f}, {m.high:.2f}] (n = {m.trials})")
+    if m.estimate < UNBOUNDED_BELOW:
+        low, estimate, high = (1 / (1 - x) for x in (m.low, m.estimate, m.high))
+        return (f"speed-up {estimate:.3f}× [{low:.3f}, {high:.3f}] at {where}: "
+                f"{1 / estimate:.0f} times as slow (n = {m.trials})")
     return f"improvement {interval(100, ' %')} at {where} (n = {m.trials})"
 
 
