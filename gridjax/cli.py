@@ -173,14 +173,14 @@ def _report(args) -> int:
 
 def _show(args) -> int:
     from gridjax import results
-    from gridjax.thesis import published, report
+    from gridjax.thesis import claims, published
 
     res = results.load(args.directory)
     swept = list(dict.fromkeys(path for p in res.points for path in p["values"]))
     table = res.config["config"].get("thesis")
     beside = [None] * len(res.points)
     if table in published.TABLES:
-        beside = report.beside(table, res.points)
+        beside = claims.beside(table, res.points)
     header = ["point", "agent"] + [p.split(".", 1)[1] for p in swept] + [
         "avg time [95% CI]", "best (opt)", "eps to best", "capped"]
     if table in published.TABLES:

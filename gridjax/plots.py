@@ -12,7 +12,7 @@ import numpy as np
 
 from gridjax import results
 
-__all__ = ["LOG_SPAN", "metric_against", "prepare", "write_all"]
+__all__ = ["LOG_SPAN", "metric_against", "png", "prepare", "write_all"]
 
 LOG_SPAN = 20.0
 
@@ -37,12 +37,13 @@ def prepare() -> None:
 
 
 def metric_against(ax, rows: list[dict], param: str, metric: str = "average_time",
-                   optimal: bool = False):
+                   optimal: bool = False, reference: dict | None = None):
     """``metric`` (with its 95 % interval when it has one) against ``param``, one line per
     agent label, and with ``optimal`` the mean optimal distance as a dashed line (the
     thesis's comparison to optimal solutions, §5.2.3); ``rows`` as
-    :func:`results.summary_rows` makes them. A log scale when the values span more than
-    :data:`LOG_SPAN`."""
+    :func:`results.summary_rows` makes them. ``reference`` maps a label to ``(x, y)``
+    values measured elsewhere (a publication's), drawn as black crosses. A log scale when
+    the values span more than :data:`LOG_SPAN`."""
     for label in dict.fromkeys(row["label"] for row in rows):
         mine = sorted((row for row in rows if row["label"] == label),
                       key=lambda row: float(row[param]))
@@ -61,6 +62,9 @@ def metric_against(ax, rows: list[dict], param: str, metric: str = "average_time
         x = sorted(distances)
         ax.plot(x, [np.mean(distances[v]) for v in x], "k--", label="optimal distance")
     values = [float(row[metric]) for row in rows]
+    for label, (x, y) in (reference or {}).items():
+        ax.plot(x, y, "kx", markersize=9, markeredgewidth=2, linestyle="none", label=label)
+        values += [float(v) for v in y]
     if min(values) > 0 and max(values) > LOG_SPAN * min(values):
         ax.set_yscale("log")
     ax.set_xlabel(param)
@@ -69,7 +73,10 @@ def metric_against(ax, rows: list[dict], param: str, metric: str = "average_time
     return ax
 
 
-def _png(figure) -> bytes:
+def png(draw, figsize=(6, 4)) -> bytes:
+    """The figure ``draw(ax)`` draws on a new axes, as PNG bytes."""
+    figure, ax = _pyplot().subplots(figsize=figsize)
+    draw(ax)
     buffer = io.BytesIO()
     figure.savefig(buffer, format="png", dpi=100, bbox_inches="tight")
     _pyplot().close(figure)
@@ -85,17 +92,19 @@ def _label(point: dict) -> str:
 def _curves(group: int, steps: np.ndarray, labels: list[str]) -> bytes:
     from gridjax import render
 
-    figure, ax = _pyplot().subplots(figsize=(7, 4.5))
-    render.learning_curve(steps, labels=labels, ax=ax, log=True)
-    ax.set_title(f"group {group}: learning curves")
-    return _png(figure)
+    def draw(ax):
+        render.learning_curve(steps, labels=labels, ax=ax, log=True)
+        ax.set_title(f"group {group}: learning curves")
+
+    return png(draw, figsize=(7, 4.5))
 
 
 def _against(group: int, rows: list[dict], param: str) -> bytes:
-    figure, ax = _pyplot().subplots(figsize=(6, 4))
-    metric_against(ax, rows, param, optimal=True)
-    ax.set_title(f"group {group}: average time to completion")
-    return _png(figure)
+    def draw(ax):
+        metric_against(ax, rows, param, optimal=True)
+        ax.set_title(f"group {group}: average time to completion")
+
+    return png(draw)
 
 
 def _draw(plot: tuple) -> bytes:

@@ -18,12 +18,14 @@ import numpy as np
 
 from gridjax import agents
 from gridjax.results import Results
+from gridjax.thesis import published
 from gridjax.thesis.published import Claim
 
-__all__ = ["best_verdict", "bootstrap", "check", "combine", "DIRECTION", "direction_verdict",
-           "MAGNITUDE_FACTOR", "magnitude_verdict", "Measurement", "MIN_TRIALS", "MIXED",
-           "NOT_REPRODUCED", "NOT_RUN", "ONLY_DESCRIBED", "ONLY_TERMINATION", "ONLY_THESIS",
-           "OPPOSITE", "Outcome", "REPRODUCED", "RESAMPLES", "RULES", "TIED", "TOO_FEW"]
+__all__ = ["agent_params", "beside", "best_verdict", "bootstrap", "check", "combine",
+           "DIRECTION", "direction_verdict", "MAGNITUDE_FACTOR", "magnitude_verdict",
+           "Measurement", "MIN_TRIALS", "MIXED", "NOT_REPRODUCED", "NOT_RUN", "ONLY_DESCRIBED",
+           "ONLY_TERMINATION", "ONLY_THESIS", "OPPOSITE", "Outcome", "parameter", "REPRODUCED",
+           "RESAMPLES", "RULES", "TIED", "TOO_FEW"]
 
 REPRODUCED = "reproduced"
 TIED = "reproduced within noise"
@@ -186,6 +188,32 @@ def _agents(res: Results) -> list[_Agent]:
                                        agent.termination
                                        == agents.make(agent.name, "thesis").termination)
     return list(found.values())
+
+
+def agent_params(point: dict):
+    """The parameters (a pytree) of a results directory's point's agent."""
+    spec = dict(point["agent"])
+    return agents.make(spec.pop("name"), **spec).params
+
+
+def parameter(params, path: str) -> float:
+    """The value at ``path`` (``"alpha"``, ``"high.alpha"``) of an agent's parameters."""
+    for key in path.split("."):
+        params = getattr(params, key)
+    return float(params)
+
+
+def beside(table: str, points: list[dict]) -> list[dict | None]:
+    """The row of thesis table ``table`` for each point (None where it has none), matched
+    agent by agent: each label's points in order against the table's rows."""
+    rows: list = [None] * len(points)
+    for label in dict.fromkeys(p["label"] for p in points):
+        mine = [i for i, p in enumerate(points) if p["label"] == label]
+        getters = [(lambda params: lambda path: parameter(params, path))(
+            agent_params(points[i])) for i in mine]
+        for i, row in zip(mine, published.beside(table, getters)):
+            rows[i] = row
+    return rows
 
 
 def _swept_group(res: Results, param: str) -> int | None:

@@ -16,10 +16,10 @@ from __future__ import annotations
 import os
 from pathlib import Path
 
-from gridjax import agents, results
-from gridjax.thesis import claims, published, transfer_report
+from gridjax import results
+from gridjax.thesis import claims, figures, published, transfer_report
 
-__all__ = ["beside", "DIFFERENCES", "OUTPUT", "render", "RESULTS_DIR", "SECTIONS",
+__all__ = ["DIFFERENCES", "OUTPUT", "render", "RESULTS_DIR", "SECTIONS",
            "UNBOUNDED_BELOW", "write"]
 
 RESULTS_DIR = Path("reproduction") / "results"
@@ -70,8 +70,13 @@ _SYMBOLS = {"alpha": "α", "lam": "λ", "gamma": "γ", "mu": "μ", "epsilon": "�
 
 
 def write(results_dir=RESULTS_DIR, output=OUTPUT) -> Path:
-    """Write the report to ``output`` from the results under ``results_dir``."""
+    """Write the report to ``output`` from the results under ``results_dir``, with the
+    plots of :mod:`~gridjax.thesis.figures` drawn first."""
     output = Path(output)
+    for result, (name, _) in SECTIONS.items():
+        res, _ = _load(Path(results_dir) / name)
+        if res is not None:
+            figures.draw(result, res)
     results.write_atomic(output, render(results_dir, output.parent))
     return output
 
@@ -216,36 +221,16 @@ def _with_ci(row: dict) -> str:
 
 def _plot(res: results.Results, link, group: int, param: str) -> str:
     path = res.directory / "plots" / f"group{group}_{param.replace('.', '_')}.png"
-    return f"![{res.manifest['name']}: {param}]({link(path)})" if path.exists() else ""
+    return _image(path, f"{res.manifest['name']}: {param}", link)
 
 
-def _agent_params(point: dict):
-    spec = dict(point["agent"])
-    return agents.make(spec.pop("name"), **spec).params
-
-
-def _lookup(params, path: str) -> float:
-    for key in path.split("."):
-        params = getattr(params, key)
-    return float(params)
-
-
-def beside(table: str, points: list[dict]) -> list[dict | None]:
-    """The row of thesis table ``table`` for each point (None where it has none), matched
-    agent by agent: each label's points in order against the table's rows."""
-    rows: list = [None] * len(points)
-    for label in dict.fromkeys(p["label"] for p in points):
-        mine = [i for i, p in enumerate(points) if p["label"] == label]
-        getters = [(lambda params: lambda path: _lookup(params, path))(
-            _agent_params(points[i])) for i in mine]
-        for i, row in zip(mine, published.beside(table, getters)):
-            rows[i] = row
-    return rows
+def _image(path: Path, text: str, link) -> str:
+    return f"![{text}]({link(path)})" if path.exists() else ""
 
 
 def _table_section(result: str, res: results.Results, kinds, link) -> str:
     keys = [k for k in published.TABLES[result][0] if k not in published.MEASURES]
-    rows = beside(result, res.points)
+    rows = claims.beside(result, res.points)
     parts = [_settings(res, kinds)]
     for label in _labels(res, kinds):
         lines = [f"**`{label}`** ({_n(res.manifest['trials'])}; † a number the thesis "
@@ -260,14 +245,16 @@ def _table_section(result: str, res: results.Results, kinds, link) -> str:
         parts.append("\n".join(lines))
     raw = res.config["config"]
     for group, entry in enumerate(raw.get("vary", [])):
-        parts.append(_plot(res, link, group, entry["param"]))
+        parts.append(_image(figures.table_plot(res, group, entry["param"]),
+                            f"{result} beside the thesis: {entry['param']}", link)
+                     or _plot(res, link, group, entry["param"]))
     return "\n\n".join(p for p in parts if p)
 
 
 def _table_row(table: str, keys: list, point: dict, row: dict, theirs: dict | None) -> str:
     """A point's row: its parameters, then the thesis's and gridjax's measures side by
     side (the thesis's marked † where it cannot have measured them)."""
-    params = _agent_params(point)
+    params = claims.agent_params(point)
     suspect = lambda column: theirs is not None and published.TABLES[table].index(theirs) in (
         published.SUSPECT.get(table, {}).get(column, ()))
     given = lambda column: ("—" if theirs is None
@@ -278,7 +265,7 @@ def _table_row(table: str, keys: list, point: dict, row: dict, theirs: dict | No
         inside = ("yes" if float(row["average_time_ci_low"]) <= theirs["average_time"]
                   <= float(row["average_time_ci_high"]) else "no")
     best = "—" if theirs is None else f"{given('best_performance')} ({theirs['optimal_distance']})"
-    cells = [f"{_lookup(params, k):g}" for k in keys] + [
+    cells = [f"{claims.parameter(params, k):g}" for k in keys] + [
         given("average_time"), _with_ci(row), inside, best,
         f"{_num(row['best_performance'])} ({_num(row['optimal_distance'])})",
         given("episodes_to_best"), row["episodes_to_best"],
@@ -308,6 +295,8 @@ def _figure_section(result: str, res: results.Results, kinds, link) -> str:
         lines.append("| " + " | ".join(cells) + " |")
     parts.append("\n".join(lines))
     parts.append(_plot(res, link, 0, param))
+    parts.append(_image(figures.claim_plot(res, result), f"{result}: speed-up beside the "
+                        "thesis's claim", link))
     return "\n\n".join(p for p in parts if p)
 
 
