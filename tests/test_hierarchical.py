@@ -1,6 +1,9 @@
 """The feature-based and hierarchical agents against the NumPy transcription of the listing
 (A.2.4–A.2.13, A.3.3), in float64."""
 
+import json
+from pathlib import Path
+
 import chex
 import jax
 import jax.numpy as jnp
@@ -358,3 +361,16 @@ def test_bad_readings_are_named_with_their_allowed_values(kwargs, message):
 def test_the_listings_coded_low_reward_takes_no_magnitudes():
     with pytest.raises(ValueError, match=r"low_reward: the listing's low-level reward"):
         agents.make("hierarchical", low_reward="direction")
+
+
+def test_the_reported_variant_is_the_studys_confirmed_reading():
+    """``variant="reported"`` builds the agent of the reading that came nearest the thesis
+    in the committed study (reproduction/results/hq_study/confirm/)."""
+    path = Path(__file__).resolve().parents[1] / "reproduction/results/hq_study/confirm"
+    table = json.loads((path / "summary.json").read_text())["best_agent"]
+    table = {key: value for key, value in table.items() if key != "label"}
+    studied = agents.make(table.pop("name"), **dict(table, variant="described"))
+    reported = agents.make("hierarchical", "reported", high=table["high"], low=table["low"])
+    assert reported.options == studied.options and reported.params == studied.params
+    with pytest.raises(ValueError, match=r"variant: 'reported' is a reading of the hier"):
+        agents.make("qlambda", "reported")

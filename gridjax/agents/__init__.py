@@ -12,8 +12,10 @@
   :mod:`gridjax.agents.hierarchical`).
 
 ``variant="thesis"`` reproduces Appendix A's listing, quirks included; ``"described"`` does
-what Chapters IV and VI describe. Each quirk is a named boolean option (see ``QUIRKS``), so a
-user can switch one at a time; ``termination`` (``"goal_cell"``, or ``"goal_block"``: the
+what Chapters IV and VI describe; ``"reported"`` (the hierarchical agent alone) is the
+described one with the reading of what the text leaves open that comes nearest what the
+thesis reports (:data:`gridjax.agents.hierarchical.REPORTED`). Each quirk is a named
+boolean option (see ``QUIRKS``), so a user can switch one at a time; ``termination`` (``"goal_cell"``, or ``"goal_block"``: the
 episode ends on entering the goal's block of ``reduction`` × ``reduction`` cells, as the
 thesis's hierarchical runs do) is an option of every agent. ``trace`` chooses the trace
 layout of the table agents: ``"sparse"`` (exact to the dtype's resolution), ``"exact"``
@@ -32,7 +34,7 @@ import jax
 from gridjax import features, maps
 from gridjax.agents import traces
 from gridjax.agents.feature import FeatureAgent
-from gridjax.agents.hierarchical import (HIGH_REWARDS, LOW_ACTIONS, LOW_REWARDS,
+from gridjax.agents.hierarchical import (HIGH_REWARDS, LOW_ACTIONS, LOW_REWARDS, REPORTED,
                                          HierarchicalAgent, HQParams, LowReward, low_states)
 from gridjax.agents.penalty_value import INIT_VALUES, PenaltyValueAgent, PVParams
 from gridjax.agents.qlambda import CellAgent
@@ -41,7 +43,7 @@ from gridjax.agents.tabular import QParams, TabularQ
 from gridjax.validation import concrete
 
 AGENTS = ("qlambda", "forgetting", "penalty_value", "feature", "hierarchical")
-VARIANTS = ("thesis", "described")
+VARIANTS = ("thesis", "described", "reported")
 TERMINATIONS = ("goal_cell", "goal_block")
 TRACES = ("sparse", "exact", "dense")
 
@@ -175,6 +177,11 @@ def make(name: str, variant: str = "thesis", **kwargs) -> Agent:
         raise ValueError(f"agent: {name!r} is not one of {AGENTS}")
     if variant not in VARIANTS:
         raise ValueError(f"variant: {variant!r} is not one of {VARIANTS}")
+    if variant == "reported":
+        if name != "hierarchical":
+            raise ValueError(f"variant: 'reported' is a reading of the hierarchical agent "
+                             f"alone; {name!r} has 'thesis' and 'described'")
+        kwargs = dict(REPORTED, **kwargs)
     thesis = variant == "thesis"
     options = {quirk: thesis for quirk in _AGENT_QUIRKS[name]}
     # HQ's high level cannot see the goal cell inside the goal's block, so both variants end

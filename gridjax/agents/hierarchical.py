@@ -66,7 +66,7 @@ from gridjax.env import NUM_ACTIONS, EnvParams, EnvState
 from gridjax.validation import check_range
 
 __all__ = ["HierarchicalAgent", "HIGH_REWARDS", "HQParams", "HQState", "LOW_ACTIONS",
-           "LOW_REWARDS", "low_states", "LowReward"]
+           "LOW_REWARDS", "low_states", "LowReward", "REPORTED"]
 
 HIGH_REWARDS = ("step", "sum", "discounted")
 LOW_ACTIONS = ("relative", "absolute")
@@ -97,6 +97,32 @@ LOW_REWARDS = {
 """Named low-level rewards: §6.3's, and §4.3.2's direction-following one (+10 along the
 direction, −50 against it, −1 across it, −100 for a collision, §6.3's +5 on top of a move
 along it for a better block)."""
+
+REPORTED = dict(
+    low_reward=dict(collision=-5.0, better_block=15.0, forward=10.0, sideways=-1.0,
+                    backward=-50.0),
+    redirect_on_collision=True, redirect_after=10, clear_low_traces_on_block=True,
+    keep_traces_between_episodes=True)
+"""The ``reported`` variant: the described one (ending at the goal's block) with the reading
+of what the text leaves open that came nearest the thesis's reported numbers in ``gridjax
+hq-study`` (reproduction/results/hq_study/, confirmed in its confirm/):
+
+- ``low_reward``: §4.3.2's "rewarded for travel in the direction chosen by the high-level
+  agent" (+10), "heavily penalized for travel in the wrong direction" (−50), "slightly
+  penalized for each step" (−1 across the direction), §6.3's bonus for a block of higher
+  value on top of a move along it (+15); a collision costs what the environment charges
+  for one (−5, A.3), not "heavily" (§4.3.2) nor §6.3's −100.
+- ``redirect_on_collision``, ``redirect_after`` 10: the direction is chosen anew when the
+  low level "would attempt to move in that direction unless obstacles were in the way"
+  (§4.3.2) hits one, and after 10 steps in a block without a new one.
+- ``clear_low_traces_on_block``: a block's rewards reach only the low-level actions taken
+  in it.
+- ``keep_traces_between_episodes``: the traces are not cleared at an episode's start, as
+  the listing never clears them (quirk 1; the text says nothing of it). Its other quirks
+  are off.
+- ``high_reward`` "step" (A.2.10 as listed), relative low-level actions, the 3×3 patch
+  alone (§6.3), as the described variant.
+"""
 
 
 @chex.dataclass(frozen=True)
