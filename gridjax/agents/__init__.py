@@ -15,14 +15,15 @@
 what Chapters IV and VI describe; ``"reported"`` (the hierarchical agent alone) is the
 described one with the reading of what the text leaves open that comes nearest what the
 thesis reports (:data:`gridjax.agents.hierarchical.REPORTED`). Each quirk is a named
-boolean option (see ``QUIRKS``), so a user can switch one at a time; ``termination`` (``"goal_cell"``, or ``"goal_block"``: the
-episode ends on entering the goal's block of ``reduction`` × ``reduction`` cells, as the
-thesis's hierarchical runs do) is an option of every agent. ``trace`` chooses the trace
-layout of the table agents: ``"sparse"`` (exact to the dtype's resolution), ``"exact"``
-(sparse, sized to evolve bit for bit as a dense trace) or ``"dense"``; ``rounding`` how
-their updates round (:data:`gridjax.agents.rounding.ROUNDINGS`): by default the thesis
-variant in float64 rounds each product before it is added, as the listing does, and
-everything else as XLA compiles it (a fused multiply-add may round once).
+boolean option (see ``QUIRKS``), so a user can switch one at a time; ``termination``
+(``"goal_cell"``, or ``"goal_block"``: the episode ends on entering the goal's block of
+``reduction`` × ``reduction`` cells, as the thesis's hierarchical runs do) is an option of
+every agent. ``trace`` chooses the trace layout of the table agents: ``"sparse"`` (exact
+to the dtype's resolution), ``"exact"`` (sparse, sized to evolve bit for bit as a dense
+trace) or ``"dense"``; ``rounding`` how their updates round
+(:data:`gridjax.agents.rounding.ROUNDINGS`): by default the thesis variant in float64 rounds
+each product before it is added, as the listing does, and everything else as XLA compiles
+it (a fused multiply-add may round once).
 """
 
 from __future__ import annotations
