@@ -9,7 +9,8 @@
     gridjax report [DIR] [--output FILE]   REPRODUCTION.md from the results alone
     gridjax map ...           draw a random map
     gridjax transfer [--out DIR] [--pairs N] ...   the knowledge-transfer experiment (§5.3)
-    gridjax hq-study [--out DIR] [--trials N]      which reading of HQ does what it reports
+    gridjax hq-study [--out DIR] [--trials N] [--confirm]   which reading of HQ does what
+                              the thesis reports; --confirm: the closest, at 100 trials
 """
 
 from __future__ import annotations
@@ -155,12 +156,16 @@ def _hq_study(args) -> int:
 
     _keep_compiled()
     started = time.perf_counter()
-    step = lambda index, factor, best: print(f"step {index}: {factor}, from {best}",
-                                             flush=True)
-    summary = hq_study.run(args.out, trials=args.trials, workers=args.workers,
-                           on_step=None if args.quiet else step)
+    out = Path(args.out) / ("confirm" if args.confirm else "")
+    if args.confirm:
+        summary = hq_study.confirm(out=out, trials=args.trials or 100, workers=args.workers)
+    else:
+        step = lambda index, factor, best: print(f"step {index}: {factor}, from {best}",
+                                                 flush=True)
+        summary = hq_study.run(out, trials=args.trials or 20, workers=args.workers,
+                               on_step=None if args.quiet else step)
     print(f"best reading: {summary['best']}; {time.perf_counter() - started:.0f} s; "
-          f"table in {Path(args.out) / 'summary.md'}")
+          f"table in {out / 'summary.md'}")
     return 0
 
 
@@ -378,8 +383,11 @@ def build_parser() -> argparse.ArgumentParser:
                     "reading's distance to the thesis in DIR/summary.md.")
     study.add_argument("--out", default="reproduction/results/hq_study",
                        help="results directory (default reproduction/results/hq_study)")
-    study.add_argument("--trials", type=int, default=20,
-                       help="trials per reading and size (default 20)")
+    study.add_argument("--trials", type=int,
+                       help="trials per reading and size (default 20, 100 with --confirm)")
+    study.add_argument("--confirm", action="store_true",
+                       help="run the closest readings again into DIR/confirm, with the "
+                            "goal's verdicts")
     study.add_argument("--workers", type=int, help="worker processes, one core each (default: "
                                                    "one per core; 0: run in this process)")
     study.add_argument("--quiet", action="store_true", help="no progress output")

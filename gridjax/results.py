@@ -6,7 +6,8 @@
   point's swept values;
 - ``summary.csv``: one row per point, its values and Table 6.1's measures with 95 % CIs;
 - ``manifest.json``: versions, seed, wall and compile seconds, agent-steps per second;
-- ``plots/*.png``.
+- ``plots/*.png``;
+- ``.lock``: while a sweep runs into it, the host and pid of its driver (see :class:`Lock`).
 
 Every file is written to a temporary name and renamed, so a crash never leaves a file that
 looks complete but is not.
@@ -18,18 +19,22 @@ import contextlib
 import csv
 import dataclasses
 import errno
+import fcntl
 import io
 import json
 import os
+import socket
 import tempfile
+import zipfile
 from pathlib import Path
 
 import numpy as np
 
 from gridjax import metrics
 
-__all__ = ["SUMMARY_COLUMNS", "Results", "load", "load_arrays", "present", "save_arrays",
-           "summary_rows", "versions", "write_atomic", "write_json", "write_summary"]
+__all__ = ["CHUNK_FIELDS", "LOCK", "Lock", "SUMMARY_COLUMNS", "Results", "load",
+           "load_arrays", "load_chunk", "present", "save_arrays", "summary_rows", "versions",
+           "write_atomic", "write_json", "write_summary"]
 
 SUMMARY_COLUMNS = ("average_time", "best_performance", "episodes_to_best",
                    "trial_best_performance", "trial_episodes_to_best", "optimal_distance",
@@ -65,6 +70,59 @@ def present(directory) -> None:
         raise FileNotFoundError(errno.ENOENT, "the results directory vanished", str(directory))
 
 
+LOCK = ".lock"
+
+
+class Lock:
+    """A results directory's lock, held by the process writing into it, so that a second
+    one refuses at once (``ValueError``, naming the holder's host and pid): two sweeps
+    writing into one directory would each redo the other's chunks. It is the kernel's
+    (``flock``) on ``directory/.lock``, which ends with its holder however that ends: a
+    lock file left by a killed process holds nothing. The file names its holder, for the
+    message; it is removed on :meth:`release`."""
+
+    def __init__(self, directory):
+        self.directory, self.path, self._handle = Path(directory), Path(directory) / LOCK, None
+
+    def acquire(self) -> Lock:
+        while self._handle is None:
+            handle = os.open(self.path, os.O_RDWR | os.O_CREAT, 0o644)
+            try:
+                fcntl.flock(handle, fcntl.LOCK_EX | fcntl.LOCK_NB)
+            except BlockingIOError:
+                holder = os.read(handle, 4096).decode(errors="replace").strip()
+                os.close(handle)
+                raise ValueError(f"results: {self.directory} is being written by another "
+                                 f"sweep ({holder or 'a process'}); wait for it to end, or "
+                                 f"choose another --out") from None
+            except BaseException:
+                os.close(handle)
+                raise
+            try:  # not a file its last holder removed meanwhile
+                current = os.stat(self.path).st_ino == os.fstat(handle).st_ino
+            except FileNotFoundError:
+                current = False
+            if not current:
+                os.close(handle)
+                continue
+            self._handle = handle
+            os.ftruncate(handle, 0)
+            os.write(handle, f"pid {os.getpid()} on {socket.gethostname()}\n".encode())
+        return self
+
+    def release(self) -> None:
+        if self._handle is not None:
+            with contextlib.suppress(FileNotFoundError):
+                os.unlink(self.path)
+            os.close(self._handle)
+            self._handle = None
+
+    __enter__ = acquire
+
+    def __exit__(self, *exc) -> None:
+        self.release()
+
+
 def save_arrays(path, **arrays) -> None:
     buffer = io.BytesIO()
     np.savez_compressed(buffer, **arrays)
@@ -74,6 +132,32 @@ def save_arrays(path, **arrays) -> None:
 def load_arrays(path) -> dict:
     with np.load(path) as data:
         return {key: data[key] for key in data.files}
+
+
+CHUNK_FIELDS = ("point", "trial", "steps", "optimal", "useful_steps", "lane_steps", "seconds")
+
+
+def load_chunk(path, jobs: list[tuple[int, int]], episodes: int) -> dict | None:
+    """What the chunk file ``path`` holds for ``jobs`` ((point, trial) pairs) of
+    ``episodes`` episodes, or ``None`` where there is none or it cannot be read whole: a
+    truncated or damaged file is run again, never trusted. A file of other jobs (a sweep
+    cut into chunks another way) is an error."""
+    path = Path(path)
+    try:
+        saved = load_arrays(path)
+        whole = (set(saved) >= set(CHUNK_FIELDS)
+                 and saved["steps"].shape == (len(saved["trial"]), episodes)
+                 and saved["point"].shape == saved["trial"].shape == saved["optimal"].shape)
+    except FileNotFoundError:
+        return None
+    except (OSError, ValueError, EOFError, zipfile.BadZipFile):
+        whole = False
+    if not whole:
+        return None
+    if list(zip(saved["point"].tolist(), saved["trial"].tolist())) != jobs:
+        raise ValueError(f"results: {path} belongs to another sweep; remove "
+                         f"{path.parents[1]} or choose another --out")
+    return saved
 
 
 def versions() -> dict:

@@ -21,7 +21,6 @@ import functools
 import hashlib
 import json
 import os
-import queue
 import time
 from pathlib import Path
 from typing import Callable
@@ -31,7 +30,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from gridjax import config as configs
-from gridjax import maps, plots, pool, results
+from gridjax import maps, plots, pool, results, scheduling
 from gridjax import workers as processes
 from gridjax.agents import Agent
 from gridjax.env import GridWorld
@@ -269,8 +268,9 @@ def _draw(task: _Task, programs: list[_Program], cache: dict, seconds: dict) -> 
 
 def _run_task(task: _Task, sink: Callable, cache: dict,
               shared: Path | None = None) -> tuple[dict, float]:
-    """Run one chunk and save it (its program's pieces shared under ``shared``, see
-    :meth:`_Program.compiled`): returns what was saved and the seconds spent compiling."""
+    """Run one chunk (its program's pieces shared under ``shared``, see
+    :meth:`_Program.compiled`): returns what its chunk file holds (the driver writes it,
+    wherever the chunk ran) and the seconds spent compiling."""
     cfg = configs.from_dict(task.raw)
     points = [p for p in cfg.points(task.kept) if p.group in task.groups]
     program = _programs(points, cfg, task.options)[task.program]
@@ -288,8 +288,6 @@ def _run_task(task: _Task, sink: Callable, cache: dict,
              "useful_steps": np.uint64(result.useful_steps),
              "lane_steps": np.float64(result.lane_steps),
              "seconds": np.float64(time.perf_counter() - began - narrower_seconds)}
-    results.present(Path(task.path).parents[1])
-    results.save_arrays(Path(task.path), **saved)
     return saved, seconds + narrower_seconds
 
 
@@ -320,7 +318,7 @@ def _schedule(runner: Workers, tasks: list[_Task], draw: Callable, report: Calla
     """Yield ``(task, saved, compile seconds, worker, its peak memory in MB)`` as each
     task ends on ``runner``, each task drawn (``draw(task)``, in this process) before it
     runs. Workers take one task at a time: the first ``count`` in the order given, then,
-    when one is free, the one :func:`_longest` chooses; the others are drawn meanwhile, in
+    when one is free, the one :func:`scheduling.longest` chooses; the others are drawn meanwhile, in
     order."""
     if not runner.workers:
         for task in tasks:
@@ -347,7 +345,7 @@ def _schedule(runner: Workers, tasks: list[_Task], draw: Callable, report: Calla
         finished, _ = concurrent.futures.wait(
             running, timeout=0.25 if undrawn is None else 0,
             return_when=concurrent.futures.FIRST_COMPLETED)
-        _drain(runner.messages, report, reported, ended)
+        scheduling.drain(runner.messages, report, reported, ended)
         if not finished and undrawn is not None:
             waiting[undrawn] = draw(waiting[undrawn])
         for future in finished:
@@ -358,53 +356,33 @@ def _schedule(runner: Workers, tasks: list[_Task], draw: Callable, report: Calla
             held.setdefault(worker, set()).add(task.program)
             if waiting:  # to the worker now free: the only one not busy
                 compiling = {t.program for t in running.values() if t.path not in reported}
-                begin(waiting.pop(_longest(waiting, seconds, held[worker], compiling)))
-            elif running:  # idle until the others end: ready to draw the plots then
-                runner.submit(plots.prepare)
+                begin(waiting.pop(scheduling.longest(waiting, seconds, held[worker],
+                                                     compiling)))
+            elif running and runner.plots_in_workers:  # idle until the others end: ready
+                runner.submit(plots.prepare)                # to draw the plots then
             yield task, saved, compile_s, worker, peak_rss_mb
-
-
-def _drain(messages, report: Callable, reported: set, ended: set) -> None:
-    """The workers' progress ``messages`` passed to ``report``, but those of chunks that
-    have ``ended``: a chunk's last message can come after its result, and would count the
-    chunk twice."""
-    while True:
-        try:
-            message = messages.get_nowait()
-        except queue.Empty:
-            return
-        if message[0] not in ended:
-            reported.add(message[0])
-            report(*message)
-
-
-def _longest(waiting: list[_Task], seconds: dict, held: set, compiling: set) -> int:
-    """The index in ``waiting`` of the task a free worker runs next, the longest first (so
-    that no long chunk starts last while the other workers idle): of a program none of
-    whose chunks has ended (its length unknown), else of the most ``seconds`` its first
-    chunk ran; ties to a program ``held`` (compiled by this worker), then in the order
-    dealt. A program another worker is ``compiling`` comes last: started now, it would
-    wait for the pieces the other has claimed."""
-    return min(range(len(waiting)), key=lambda i: (
-        waiting[i].program in compiling, -seconds.get(waiting[i].program, np.inf),
-        waiting[i].program not in held, i))
 
 
 def run(cfg: configs.Config, out=None, *, on_progress: Callable | None = None,
         lanes: int = DEFAULT_LANES, narrowest: int = DEFAULT_NARROWEST,
-        chunk_jobs: int | None = None, workers: int | Workers | None = None) -> Path:
+        chunk_jobs: int | None = None, workers: int | Workers | None = None,
+        executor=None) -> Path:
     """Run ``cfg`` into ``out`` (default ``results/<name>``), resuming what a previous run
-    of the same config left there. Chunks run in ``workers`` processes, one core each
+    of the same config left there (a chunk file not whole is run again), holding ``out``'s
+    :class:`results.Lock`. Chunks run where ``executor`` says, and this process writes
+    their results: ``None`` or ``"local"``, in ``workers`` processes, one core each
     (default: one per core; 0 runs them in this process; or a :class:`Workers` to share);
-    workers start as new interpreters (:data:`workers.START_METHOD`), so a calling script
-    needs ``if __name__ == "__main__":``.
+    ``"ray"``, as tasks of the Ray cluster ``ray.init()`` finds or starts; or an executor
+    to share (:class:`Workers`, :class:`gridjax.ray_executor.RayExecutor`). Workers start
+    as new interpreters (:data:`workers.START_METHOD`): a calling script needs
+    ``if __name__ == "__main__":``.
     ``on_progress(trials_done, trials_total, agent_steps)`` is called every few thousand
     steps. Returns the directory. An interrupt raises :class:`Interrupted`, a file unwritable
     or a worker killed :class:`Stopped`; both stop the workers, keeping finished chunks."""
     out = Path(out) if out is not None else RESULTS_ROOT / cfg.name
     options = dict(lanes=lanes, narrowest=narrowest,
                    chunk_jobs=chunk_jobs or CHUNK_LANES * lanes)
-    runner = None
+    runner = lock = None
     total = len(cfg.points()) * cfg.trials
     started = time.perf_counter()
     compile_by_worker: dict[int, float] = {}
@@ -425,7 +403,8 @@ def run(cfg: configs.Config, out=None, *, on_progress: Callable | None = None,
 
     try:
         _claim(out, cfg)
-        runner = workers if isinstance(workers, Workers) else Workers(workers)
+        lock = results.Lock(out).acquire()
+        runner = _runner(workers, executor)
         for batch in _batches(cfg.groups):
             programs = _programs([p for p in cfg.points(kept) if p.group in batch], cfg,
                                  options)
@@ -435,21 +414,20 @@ def run(cfg: configs.Config, out=None, *, on_progress: Callable | None = None,
                 chunks = program.chunks(alone)
                 for c_index, chunk in enumerate(chunks):
                     path = out / "chunks" / f"g{batch[0]:02d}-p{p_index:02d}-c{c_index:04d}.npz"
-                    if not path.exists():
+                    jobs = [(program.points[i].index, trial) for i, trial in chunk]
+                    saved = results.load_chunk(path, jobs, cfg.episodes)
+                    if saved is None:
                         tasks.append(_Task(cfg.raw, kept, tuple(batch), p_index, c_index,
                                            alone, options, str(path)))
                         keys.append(program.key(len(chunks[0])))
-                        continue
-                    saved = results.load_arrays(path)
-                    jobs = [(program.points[i].index, trial) for i, trial in chunk]
-                    if list(zip(saved["point"].tolist(), saved["trial"].tolist())) != jobs:
-                        raise ValueError(f"results: {path} belongs to another sweep; "
-                                         f"remove {out} or choose another --out")
-                    chunk_results.append(saved)
+                    else:
+                        chunk_results.append(saved)
             draw = functools.partial(_draw, programs=programs, cache=runner.cache,
                                      seconds=compile_by_worker)
-            for task, saved, seconds, worker, rss in _schedule(runner, _dealt(tasks, keys),
-                                                               draw, report):
+            dealt = scheduling.dealt(tasks, keys)
+            for task, saved, seconds, worker, rss in _schedule(runner, dealt, draw, report):
+                results.present(out)
+                results.save_arrays(Path(task.path), **saved)
                 peak_rss_mb = max(peak_rss_mb, rss)
                 running.pop(task.path, None)
                 chunk_results.append(saved)
@@ -483,16 +461,30 @@ def run(cfg: configs.Config, out=None, *, on_progress: Callable | None = None,
         if stopped is None:
             raise
         raise stopped from error
-    if runner is not workers:
+    finally:
+        if lock is not None:
+            lock.release()
+    if runner not in (workers, executor):
         runner.close()
     return out
+
+
+def _runner(workers: int | Workers | None, executor):
+    """Where chunks run: see :func:`run`'s ``executor``."""
+    if executor in (None, "local"):
+        return workers if isinstance(workers, Workers) else Workers(workers)
+    if executor != "ray":
+        return executor
+    from gridjax import ray_executor  # Ray imported only when asked for
+
+    return ray_executor.RayExecutor()
 
 
 def _stopped(error: BaseException, cfg: configs.Config, out: Path, kept: dict,
              options: dict, runner: Workers | None) -> BaseException | None:
     """The workers stopped, and what ``error`` ends :func:`run` with, saying what is saved:
     :class:`Interrupted`, :class:`Stopped`, or ``None`` (``error`` is raised as it is)."""
-    cause = runner.lost() if isinstance(error, concurrent.futures.BrokenExecutor) else None
+    cause = runner.lost(error) if runner is not None else None
     if runner is not None:
         runner.close(failed=True)
     if isinstance(error, OSError):
@@ -508,18 +500,6 @@ def _stopped(error: BaseException, cfg: configs.Config, out: Path, kept: dict,
         return Interrupted(f"{saved} of {total} chunks saved in {out}")
     return Stopped(f"results: {cause}; {saved} of {total} chunks saved in {out}; run again "
                    f"to continue once that is mended")
-
-
-def _dealt(tasks: list, keys: list) -> list:
-    """``tasks`` with the first chunk of each compiled program (``keys``) first, then the
-    second of each, and so on: workers starting side by side then compile different
-    programs, and load the others' compiled pieces (see :class:`Workers`)."""
-    count: dict = {}
-    rank = []
-    for key in keys:
-        rank.append(count.get(key, 0))
-        count[key] = rank[-1] + 1
-    return [tasks[i] for i in sorted(range(len(tasks)), key=lambda i: (rank[i], i))]
 
 
 def _batches(groups: list[dict]) -> list[list[int]]:

@@ -20,7 +20,8 @@ import jax
 
 from gridjax import pool
 
-__all__ = ["START_METHOD", "Workers", "default_workers", "local", "peak_rss_mb"]
+__all__ = ["START_METHOD", "Workers", "become", "default_workers", "jax_settings", "local",
+           "peak_rss_mb"]
 
 START_METHOD = ("forkserver" if "forkserver" in multiprocessing.get_all_start_methods()
                 else "spawn")
@@ -82,16 +83,29 @@ def _start_worker(cpus, messages, settings: dict, xla_flags: str, shared: str,
     """A worker process's start: it ends with its driver (:func:`_die_with_driver`); it
     is pinned to one core before JAX starts its backend, so XLA splits no operation across
     threads (on a batch of small per-lane operations that costs more than it gains:
-    RESULTS.md, "Worker processes, one core each"), and runs with
-    ``xla_flags`` (the ``XLA_FLAGS`` of the process that made the workers, not those of a
-    fork server started before) and XLA's small loops emitted as one kernel
-    (:data:`pool.SMALL_LOOPS_FLAG`); the workers share compiled pieces under ``shared``."""
+    RESULTS.md, "Worker processes, one core each"), and is set up as :func:`become` says;
+    the workers share compiled pieces under ``shared``."""
     _die_with_driver(lifeline, shared)
     os.sched_setaffinity(0, {cpus.get()})
+    become(messages, settings, xla_flags, Path(shared))
+
+
+def become(messages, settings: dict, xla_flags: str, shared: Path | None) -> None:
+    """Make this process a worker, before JAX starts its backend: it runs with
+    ``xla_flags`` (the ``XLA_FLAGS`` of the process that made the workers, not those of a
+    fork server started before) and XLA's small loops emitted as one kernel
+    (:data:`pool.SMALL_LOOPS_FLAG`), takes the driver's JAX ``settings``, and sends
+    progress to ``messages`` (see :func:`local`)."""
     os.environ["XLA_FLAGS"] = pool.with_small_loops(xla_flags)
     for name, value in settings.items():
         jax.config.update(name, value)
-    _worker.update(messages=messages, cache={}, shared=Path(shared))
+    _worker.update(messages=messages, cache={}, shared=shared)
+
+
+def jax_settings() -> dict:
+    """This process's JAX settings that workers take (JAX's persistent compilation cache
+    among them, where one is configured)."""
+    return {name: getattr(jax.config, name) for name in _JAX_SETTINGS}
 
 
 class Workers:
@@ -103,9 +117,10 @@ class Workers:
     :class:`executables.SharedExecutables`), and take this process's JAX settings, JAX's
     persistent compilation cache among them where one is configured
     (``jax_compilation_cache_dir``). ``preload`` names the modules the fork server
-    imports (the workers' code)."""
+    imports (the workers' code). The workers draw a sweep's plots (:meth:`map`)."""
 
     preload: tuple[str, ...] = ()
+    plots_in_workers = True
 
     def __init__(self, count: int | None = None):
         count = default_workers() if count is None else count
@@ -121,7 +136,7 @@ class Workers:
             self.cpus, self.messages = context.Queue(), context.Queue()
             for i in range(count):
                 self.cpus.put(cpus[i % len(cpus)])
-            self.settings = {name: getattr(jax.config, name) for name in _JAX_SETTINGS}
+            self.settings = jax_settings()
             self.shared = tempfile.mkdtemp(prefix="gridjax-executables-")
             self.executor = concurrent.futures.ProcessPoolExecutor(
                 count, mp_context=context, initializer=_start_worker,
@@ -165,8 +180,11 @@ class Workers:
         level), or in this process."""
         return self.executor.map(function, items) if self.workers else map(function, items)
 
-    def lost(self) -> str:
-        """What ended the workers that ended abruptly (after a ``BrokenProcessPool``)."""
+    def lost(self, error: BaseException) -> str | None:
+        """What ended the workers, where ``error`` says some ended abruptly (a
+        ``BrokenProcessPool``), else ``None``."""
+        if not isinstance(error, concurrent.futures.BrokenExecutor):
+            return None
         for process in self._processes():  # their exit statuses, from the fork server
             process.join(timeout=1)
         codes = {process.exitcode for process in self._processes()} - {None, 0}

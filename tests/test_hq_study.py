@@ -45,6 +45,7 @@ def test_the_study_runs_one_factor_at_a_time_resumes_and_tabulates(tmp_path):
 def test_the_command_line_names_the_study():
     args = cli.build_parser().parse_args(["hq-study", "--trials", "3", "--quiet"])
     assert args.trials == 3 and args.out == "reproduction/results/hq_study"
+    assert not args.confirm and cli.build_parser().parse_args(["hq-study", "--confirm"]).confirm
 
 
 def test_readings_are_confirmed_with_the_goals_verdicts(tmp_path):

@@ -7,6 +7,7 @@ import os
 import queue
 import shutil
 import signal
+import socket
 import subprocess
 import sys
 import time
@@ -16,7 +17,7 @@ import jax
 import numpy as np
 import pytest
 
-from gridjax import cli, metrics, pool, results, sweep
+from gridjax import cli, metrics, pool, results, scheduling, sweep
 from gridjax.thesis import published
 
 ROOT = Path(__file__).parents[1]
@@ -192,6 +193,46 @@ def test_a_chunk_file_of_other_jobs_is_refused_on_resume(quick, tmp_path):
         sweep.run(sweep.load_config(ROOT / "sweeps/quick.toml"), out, workers=0)
 
 
+def test_a_truncated_or_damaged_chunk_file_is_run_again_on_resume(quick, tmp_path):
+    """A chunk file cut short, one of noise and one with a field missing are run again,
+    never trusted, to the results of the uninterrupted run."""
+    out = tmp_path / "damaged"
+    shutil.copytree(quick[0], out)
+    (out / "manifest.json").unlink()
+    cut, noise, partial = sorted((out / "chunks").glob("*.npz"))[:3]
+    cut.write_bytes(cut.read_bytes()[:len(cut.read_bytes()) // 2])
+    noise.write_bytes(b"\x00" * 64)
+    results.save_arrays(partial, **{key: value for key, value in
+                                    results.load_arrays(partial).items() if key != "steps"})
+    sweep.run(sweep.load_config(ROOT / "sweeps/quick.toml"), out, workers=0)
+    whole, redone = results.load(quick[0]), results.load(out)
+    np.testing.assert_array_equal(whole.steps, redone.steps)
+    assert whole.summary == redone.summary
+    for path in (cut, noise, partial):
+        assert set(results.load_arrays(path)) == set(results.CHUNK_FIELDS)
+
+
+def test_a_second_sweep_into_a_directory_being_written_is_refused(tmp_path, capsys):
+    """While one process holds a results directory's lock, a sweep into it refuses at
+    once, naming the holder; a lock file whose holder has ended (a killed driver's) holds
+    nothing."""
+    config = tmp_path / "tiny.toml"
+    config.write_text(TINY)
+    out = tmp_path / "out"
+    args = ["sweep", str(config), "--out", str(out), "--workers", "0", "--quiet"]
+    sweep._claim(out, sweep.load_config(config))
+    with results.Lock(out):
+        assert cli.main(args) == 2
+        holder = f"pid {os.getpid()} on {socket.gethostname()}"
+        assert capsys.readouterr().err == (
+            f"gridjax: error: results: {out} is being written by another sweep ({holder}); "
+            f"wait for it to end, or choose another --out\n")
+        assert not (out / "chunks").exists()
+    (out / results.LOCK).write_text("pid 1 on a host long gone\n")
+    assert cli.main(args) == 0
+    assert not (out / results.LOCK).exists()
+
+
 def test_a_results_directory_of_another_config_is_refused(tmp_path):
     config = tmp_path / "tiny.toml"
     config.write_text(TINY)
@@ -261,14 +302,14 @@ def test_summary_rows_of_hand_made_steps(tmp_path):
 
 
 def test_workers_starting_together_take_chunks_of_different_programs():
-    assert sweep._dealt(list("abcdef"), ["x", "x", "x", "y", "y", "z"]) == list("adfbec")
+    assert scheduling.dealt(list("abcdef"), ["x", "x", "x", "y", "y", "z"]) == list("adfbec")
 
 
 def test_a_free_worker_takes_the_longest_chunk_unless_another_is_compiling_it():
     """Table 6.1's second chunks of programs 0, 1, 2 waiting, as in one of its runs."""
     waiting = [sweep._Task({}, {}, (0,), program, 1, False, {}, f"p{program}c1")
                for program in (0, 1, 2)]
-    choose = lambda seconds, held=(), compiling=(): waiting[sweep._longest(
+    choose = lambda seconds, held=(), compiling=(): waiting[scheduling.longest(
         waiting, seconds, set(held), set(compiling))].program
     assert choose({0: 7.9, 1: 5.5}) == 2  # no chunk of program 2 has ended: unknown
     assert choose({0: 7.9, 1: 5.5}, compiling={2}) == 0  # it would compile twice
@@ -284,7 +325,7 @@ def test_progress_that_comes_after_its_chunks_result_is_dropped():
     for message in [("ended.npz", 30, 9000), ("running.npz", 10, 2500)]:
         messages.put(message)
     seen, reported = [], set()
-    sweep._drain(messages, lambda *message: seen.append(message), reported,
+    scheduling.drain(messages, lambda *message: seen.append(message), reported,
                  ended={"ended.npz"})
     assert seen == [("running.npz", 10, 2500)] and reported == {"running.npz"}
 

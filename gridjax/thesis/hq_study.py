@@ -27,8 +27,8 @@ import numpy as np
 from gridjax import config, metrics, results, sweep
 from gridjax.thesis import report, reproduce
 
-__all__ = ["BASE", "confirm", "distance", "FACTORS", "GOAL", "OUT", "run", "Scale",
-           "summarise_reading", "THESIS"]
+__all__ = ["BASE", "confirm", "CONFIRMED", "distance", "FACTORS", "GOAL", "OUT", "run",
+           "Scale", "summarise_reading", "THESIS"]
 
 OUT = report.RESULTS_DIR / "hq_study"
 
@@ -75,6 +75,13 @@ FACTORS = (
     ("termination", {"goal_block": {}, "goal_cell": {"termination": "goal_cell"}}),
 )
 """Each factor's values (their changes to :data:`BASE`), the described variant's first."""
+_NEAREST = dict(low_reward="direction_collision_5", redirect_on_collision="yes",
+                redirect_after="10", clear_low_traces_on_block="yes")
+CONFIRMED = (dict(_NEAREST, keep_traces_between_episodes="yes"), _NEAREST,
+             dict(_NEAREST, redirect_after="never"))
+"""The readings :func:`confirm` runs again by default: the study's best at 20 trials, it
+without the last factor it kept (the listing's traces kept between episodes), and that
+without ``redirect_after`` (whose values came nearest one another)."""
 BOOTSTRAP = 2000
 
 
@@ -197,7 +204,7 @@ def run(out=OUT, *, trials: int = 20, workers: int | None = None, scale: Scale =
     return json.loads((out / "summary.json").read_text())
 
 
-def confirm(readings: list[dict], out=OUT / "confirm", *, trials: int = 100,
+def confirm(readings=CONFIRMED, out=OUT / "confirm", *, trials: int = 100,
             workers: int | None = None, scale: Scale = Scale()) -> dict:
     """Run ``readings`` (each factor → value name, as the study's) again at ``trials``
     trials beside Q(λ) into ``out``, with :data:`GOAL`'s verdicts; write and return the
