@@ -1,7 +1,7 @@
 """The ``gridjax`` command line. The only module that reads argv or prints for a person.
 
     gridjax sweep CONFIG [--out DIR] [--trials N] [--episodes N] [--seed S] [--workers N]
-                  [--quiet]
+                  [--executor local|ray] [--address ADDR] [--cache-dir DIR] [--quiet]
     gridjax show DIR          the summary as a table, beside the thesis's where it has one
     gridjax plot DIR          (re)draw the plots
     gridjax validate CONFIG   check a config without running it
@@ -92,36 +92,52 @@ class _Progress:
             self.bar.close()
 
 
-def _keep_compiled() -> None:
-    """Keep compiled programs across runs."""
+def _keep_compiled(cache_dir=None) -> None:
+    """Keep compiled programs across runs, in ``cache_dir`` where given."""
     import jax
 
-    if not jax.config.jax_compilation_cache_dir:
-        jax.config.update("jax_compilation_cache_dir", str(CACHE_DIR))
+    if cache_dir is not None or not jax.config.jax_compilation_cache_dir:
+        jax.config.update("jax_compilation_cache_dir", str(cache_dir or CACHE_DIR))
         jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.2)
+
+
+def _executor(args):
+    """Where the chunks run: ``None`` (local workers) or a Ray executor."""
+    if args.executor == "local":
+        return None
+    from gridjax import ray_executor
+
+    return ray_executor.RayExecutor(args.address, cache_dir=args.cache_dir)
 
 
 def _sweep(args) -> int:
     from gridjax import sweep
 
-    _keep_compiled()
+    if args.executor == "local" and args.address is not None:
+        raise ValueError("--address: a Ray cluster's address; give it with --executor ray")
+    _keep_compiled(args.cache_dir)
     cfgs = [_load(argparse.Namespace(**dict(vars(args), config=path)))
             for path in args.config]
     if args.out and len(cfgs) > 1:
         raise ValueError("--out: give one config with --out, or let each go to "
                          "results/<name>")
-    for cfg in cfgs:
-        progress = _Progress(args.quiet)
-        try:
-            out = sweep.run(cfg, args.out, on_progress=progress, lanes=args.lanes,
-                            workers=args.workers)
-        finally:
-            progress.close()
-        manifest = json.loads((out / "manifest.json").read_text())
-        print(f"{cfg.name}: {manifest['points']} points in {manifest['wall_s']:.1f} s "
-              f"({manifest['compile_s']:.1f} s compiling), "
-              f"{(manifest['useful_steps_per_s'] or 0) / 1e6:.2f} M agent-steps/s; "
-              f"results in {out}")
+    executor = _executor(args)
+    try:
+        for cfg in cfgs:
+            progress = _Progress(args.quiet)
+            try:
+                out = sweep.run(cfg, args.out, on_progress=progress, lanes=args.lanes,
+                                workers=args.workers, executor=executor)
+            finally:
+                progress.close()
+            manifest = json.loads((out / "manifest.json").read_text())
+            print(f"{cfg.name}: {manifest['points']} points in {manifest['wall_s']:.1f} s "
+                  f"({manifest['compile_s']:.1f} s compiling), "
+                  f"{(manifest['useful_steps_per_s'] or 0) / 1e6:.2f} M agent-steps/s; "
+                  f"results in {out}")
+    finally:
+        if executor is not None:
+            executor.close()
     return 0
 
 
@@ -282,6 +298,16 @@ def build_parser() -> argparse.ArgumentParser:
     run.add_argument("--lanes", type=int, default=128, help="lanes per batch (default 128)")
     run.add_argument("--workers", type=int, help="worker processes, one core each (default: "
                                                  "one per core; 0: run in this process)")
+    run.add_argument("--executor", choices=("local", "ray"), default="local",
+                     help="where chunks run: local worker processes (default) or the tasks "
+                          "of a Ray cluster (pip install 'gridjax[ray]')")
+    run.add_argument("--address", help="with --executor ray: the cluster's head, host:port "
+                                       "(default: RAY_ADDRESS, a cluster `ray start` made on "
+                                       "this machine, else a new local one)")
+    run.add_argument("--cache-dir", help="JAX's compilation cache, for this process and its "
+                                         "workers (a directory every node shares, on a "
+                                         "cluster; default $GRIDJAX_CACHE or "
+                                         "~/.cache/gridjax/xla)")
     check = commands.add_parser("validate", help="check a sweep config without running it",
                                 description="Check a sweep config: keys, types, ranges.")
     check.add_argument("config")
