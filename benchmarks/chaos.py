@@ -171,7 +171,8 @@ def main() -> int:
         print(json.dumps({k: v for k, v in figures.items() if k != "log"}))
         if args.json:
             Path(args.json).write_text(json.dumps(figures, indent=2) + "\n")
-        return 0 if identical and not figures["processes_left"] else 1
+        whole = identical and not figures["processes_left"] and not figures["partial_files"]
+        return 0 if whole else 1
     finally:
         for process in Command.started:
             process.kill()

@@ -2,6 +2,7 @@
 imports the study, modules stay short, and the API reference builds from the docstrings."""
 
 import ast
+import importlib
 import importlib.util
 import subprocess
 import sys
@@ -100,12 +101,31 @@ def test_long_modules_say_why(module):
         assert f"over {MAX_LINES} lines" in doc, f"{module}: over {MAX_LINES} lines, no reason"
 
 
+def defined(tree: ast.Module) -> set[str]:
+    """The names a module defines at its top (functions, classes, assigned names)."""
+    names = set()
+    for node in tree.body:
+        if isinstance(node, (ast.FunctionDef, ast.ClassDef)):
+            names.add(node.name)
+        elif isinstance(node, ast.Assign):
+            names |= {t.id for t in node.targets if isinstance(t, ast.Name)}
+        elif isinstance(node, ast.AnnAssign) and isinstance(node.target, ast.Name):
+            names.add(node.target.id)
+    return names
+
+
 @pytest.mark.parametrize("module", sorted(MODULES))
 def test_public_names_are_listed(module):
-    tree = ast.parse(MODULES[module].read_text())
-    assert any(isinstance(node, ast.Assign) and any(
-        getattr(t, "id", None) == "__all__" for t in node.targets) for node in tree.body), (
-        f"{module} has no __all__")
+    """Every name a module defines without a leading underscore is in its ``__all__``,
+    and every name there is the module's."""
+    names = defined(ast.parse(MODULES[module].read_text()))
+    assert "__all__" in names, f"{module} has no __all__"
+    listed = importlib.import_module(module).__all__
+    public = {name for name in names if not name.startswith("_")}
+    assert public <= set(listed), f"{module}: {sorted(public - set(listed))} not in __all__"
+    for name in listed:
+        if not hasattr(importlib.import_module(module), name):
+            importlib.import_module(f"{module}.{name}")  # a submodule a package lists
 
 
 def test_the_api_reference_builds_without_warnings(tmp_path):

@@ -99,8 +99,8 @@ def test_the_report_of_tiny_results_has_every_section(tiny_run, monkeypatch, cap
     assert "## Differences from the thesis, and its defects" in text
     # the thesis's numbers drawn beside gridjax's: its table rows, its claims' numbers
     for plot in ("table_6_1/plots/thesis_group0_agent_alpha.png",
-                 "figure_6_07_and_10/plots/thesis_figure_6_10.png",
-                 "figure_6_08_and_11/plots/thesis_figure_6_11.png"):
+                 "figure_6_07_and_10/plots/thesis_figure_6_10_ratio.png",
+                 "figure_6_08_and_11/plots/thesis_figure_6_11_improvement.png"):
         assert f"](results/{plot})" in text and (out / plot).exists()
     for claim in published.CLAIMS:
         assert claim.quote in text

@@ -279,4 +279,4 @@ def _check_options(options: dict) -> None:
 
 
 __all__ = ["AGENTS", "Agent", "HQ_OPTIONS", "HQParams", "LOW_REWARDS", "LowReward", "PVParams",
-           "QParams", "QUIRKS", "TabularQ", "make"]
+           "QParams", "QUIRKS", "TERMINATIONS", "TRACES", "TabularQ", "VARIANTS", "make"]

@@ -5,8 +5,9 @@
 The first process to need a piece claims it and compiles it; the others wait until it is
 saved and load it, which is much quicker than lowering it again to find it in JAX's
 persistent compilation cache (RESULTS.md item 60); and two processes that begin the same
-program together compile its pieces between them. An executable is valid only for the machine and the JAX that made it: a directory of
-them lives as long as its processes (see :class:`gridjax.sweep.Workers`).
+program together compile its pieces between them. An executable is valid only for the
+machine and the JAX that made it: a directory of them lives as long as its processes (see
+:class:`gridjax.workers.Workers`).
 """
 
 from __future__ import annotations

@@ -20,7 +20,8 @@ from gridjax.env import EnvParams
 from gridjax.pool.compiler import COMPILER_OPTIONS, ONCE_OPTIONS
 from gridjax.trial import Lane, Trial
 
-__all__ = ["Jobs", "PoolResult", "REPORT_EVERY", "STEPS_PER_ITERATION", "TRIAL_SLOTS",
+__all__ = ["Jobs", "LANES_PER_HAND_OUT_SLOT", "PoolResult", "REPORT_EVERY",
+           "STEPS_PER_ITERATION", "TRIAL_SLOTS",
            "PIECES", "hand_out_slots", "job_order", "restart_slots",
            "run_jit", "run_nested"]
 
@@ -325,7 +326,7 @@ def _program(n_rows: int, agent_kind: Agent, n_episodes: int, height: int, width
              dynamic: bool, generator: str, max_attempts: int, widths: tuple,
              keep_final: bool) -> _Program:
     # With a lane per row no lane takes a second job: the loops then hold no trial starts,
-    # and compile in less than half the time (RESULTS.md item 28); with one width, no trial
+    # and compile in less than half the time (RESULTS.md item 58); with one width, no trial
     # is handed in before the end either.
     return _Program(agent_kind, n_episodes, height, width, dynamic, generator, max_attempts,
                     keep_final, pooled=widths != (n_rows,), hands_out=widths[0] < n_rows)

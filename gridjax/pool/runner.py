@@ -308,13 +308,16 @@ class Segmented:
                 continue
             candidates = range(index + 1, len(self.widths))
             remaining = planning.remaining_steps(pool.lanes, busy, self.n_episodes)
+            compile_s = tuple(0.0 if self._loadable(("segment", i)) else self._narrow_compile_s
+                              for i in candidates)
             plan = planning.plan(remaining, self.widths[index],
-                         tuple(self.widths[i] for i in candidates), lane_step_s,
-                         tuple(0.0 if self._loadable(("segment", i)) else self._narrow_compile_s
-                               for i in candidates))
+                                 tuple(self.widths[i] for i in candidates), lane_step_s,
+                                 compile_s)
             n_busy = int(busy.sum())
-            settled = (np.asarray(pool.lanes.episode)[busy] >= planning.SETTLED_EPISODES).all()
-            holding = [width for width in plan if n_busy <= width or planning.holds(remaining, width)
+            episode = np.asarray(pool.lanes.episode)[busy]
+            settled = (episode >= planning.SETTLED_EPISODES).all()
+            holding = [width for width in plan
+                       if n_busy <= width or planning.holds(remaining, width)
                        and (settled or self._loadable(("segment", self.widths.index(width))))]
             if holding:
                 index = self.widths.index(holding[-1])

@@ -11,7 +11,7 @@ from pathlib import Path
 from gridjax import plots, results
 from gridjax.thesis import claims, published
 
-__all__ = ["claim_plot", "draw", "table_plot"]
+__all__ = ["NUMBERED", "claim_plot", "draw", "table_plot"]
 
 NUMBERED = ("ratio", "improvement")
 """The kinds of claim that name a number to mark."""
@@ -23,9 +23,10 @@ def table_plot(res: results.Results, group: int, param: str) -> Path:
     return res.directory / "plots" / f"thesis_group{group}_{param.replace('.', '_')}.png"
 
 
-def claim_plot(res: results.Results, result: str) -> Path:
-    """Where the speed-up plot of ``result``'s numbered claim goes."""
-    return res.directory / "plots" / f"thesis_{result.lower().replace(' ', '_').replace('.', '_')}.png"
+def claim_plot(res: results.Results, claim: published.Claim) -> Path:
+    """Where the speed-up plot of a numbered claim goes."""
+    name = claim.result.lower().replace(" ", "_").replace(".", "_")
+    return res.directory / "plots" / f"thesis_{name}_{claim.kind}.png"
 
 
 def draw(result: str, res: results.Results) -> list[Path]:
@@ -86,6 +87,6 @@ def _claim(res, claim: published.Claim) -> Path:
         ax.set_title(f"{claim.result}: speed-up over the baseline, gridjax beside the thesis")
         ax.legend(fontsize="small")
 
-    path = claim_plot(res, claim.result)
+    path = claim_plot(res, claim)
     results.write_atomic(path, plots.png(draw))
     return path

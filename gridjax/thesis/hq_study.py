@@ -27,8 +27,8 @@ import numpy as np
 from gridjax import config, metrics, results, sweep
 from gridjax.thesis import report, reproduce
 
-__all__ = ["BASE", "confirm", "CONFIRMED", "distance", "FACTORS", "GOAL", "OUT", "run",
-           "Scale", "summarise_reading", "THESIS"]
+__all__ = ["BASE", "BOOTSTRAP", "confirm", "CONFIRMED", "distance", "ENV", "FACTORS", "GOAL",
+           "OUT", "QLAMBDA", "run", "Scale", "summarise_reading", "THESIS"]
 
 OUT = report.RESULTS_DIR / "hq_study"
 
