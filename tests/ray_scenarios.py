@@ -57,6 +57,7 @@ def _error(make) -> str | None:
 
 
 def main(out: Path) -> None:
+    (out / "namespace").write_text(os.readlink("/proc/self/ns/net"))  # for the cleanup
     outcomes = {}
     cfg = sweep.load_config(QUICK)
     ray.init(num_cpus=2, include_dashboard=False, log_to_driver=False)

@@ -36,11 +36,14 @@ def _isolated() -> bool:
         return False
 
 
-def _marked(marker: bytes) -> list[int]:
+def _left(marker: bytes, namespace: str | None) -> list[int]:
+    """The live processes whose environment holds ``marker`` or that are in the network
+    namespace ``namespace`` (Ray's agents take no environment to mark them by)."""
     found = []
     for proc in Path("/proc").iterdir():
         try:
-            if proc.name.isdigit() and marker in (proc / "environ").read_bytes():
+            if proc.name.isdigit() and (marker in (proc / "environ").read_bytes() or
+                                        os.readlink(proc / "ns" / "net") == namespace):
                 found.append(int(proc.name))
         except OSError:
             pass
@@ -64,7 +67,8 @@ def scenarios(tmp_path_factory):
         done = subprocess.run(["unshare", "-n", "bash", "-c", script], env=env, cwd=ROOT,
                               capture_output=True, text=True, timeout=TIMEOUT_S)
     finally:
-        for pid in _marked(marker.encode()):
+        namespace = out / "namespace"
+        for pid in _left(marker.encode(), namespace.read_text() if namespace.exists() else None):
             os.kill(pid, signal.SIGKILL)
     assert done.returncode == 0, done.stderr[-4000:]
     return json.loads((out / "outcomes.json").read_text()), out

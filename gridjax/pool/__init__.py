@@ -8,7 +8,8 @@ tail of long trials does not hold idle lanes. A trial's result depends only on i
 
 The package, by concept: :mod:`~gridjax.pool.program` (the compiled lane program: begin,
 advance, restarts, hand-in), :mod:`~gridjax.pool.runner` (the host runner: segments,
-hand-outs, narrowing), :mod:`~gridjax.pool.planning` (the host's plans: when to hand out,
+hand-outs, narrowing), :mod:`~gridjax.pool.devices` (a pool's jobs over every local
+device), :mod:`~gridjax.pool.planning` (the host's plans: when to hand out,
 which widths, what a lane has left), :mod:`~gridjax.pool.compiler` (XLA's options) and
 :mod:`~gridjax.pool.executables` (compiled pieces shared between processes). This module
 runs pools and trials.
@@ -24,7 +25,7 @@ import jax.numpy as jnp
 from gridjax import maps
 from gridjax.agents import Agent
 from gridjax.env import EnvParams, may_be_dynamic
-from gridjax.pool import executables, program
+from gridjax.pool import devices, executables, program
 from gridjax.pool.compiler import COMPILER_OPTIONS, SMALL_LOOPS_FLAG, with_small_loops
 from gridjax.pool.planning import lane_widths
 from gridjax.pool.program import Jobs, PoolResult
@@ -59,7 +60,8 @@ def run_pool(jobs: Jobs, agent: Agent, n_episodes: int, height: int, width: int,
     (``dynamic``, ``generator``, ``max_attempts``, ``lanes``, ``narrowest``,
     ``keep_final``); rows of ``jobs`` beyond ``n_jobs`` are padding. ``report``: progress
     goes to the :class:`reporting` sinks (the pool then runs from the host in segments, so
-    not inside another function's ``jit``)."""
+    not inside another function's ``jit``). Not reported nor traced, it runs on every
+    local device where there are several (:func:`devices.run_on_devices`)."""
     n_rows = jobs.key.shape[0]
     check_range("n_jobs", n_jobs, 0, n_rows, integer=True)  # a row each
     n_jobs = jnp.asarray(n_rows if n_jobs is None else n_jobs, jnp.int32)
@@ -69,7 +71,14 @@ def run_pool(jobs: Jobs, agent: Agent, n_episodes: int, height: int, width: int,
             raise ValueError("report: a pool inside a jit cannot report progress; "
                              "use report=False")
         return program.run_nested(jobs, n_jobs, **static)
-    return Segmented(static)(jobs, n_jobs) if report else program.run_jit(jobs, n_jobs, **static)
+    if report:
+        return Segmented(static)(jobs, n_jobs)
+    local = jax.local_devices()
+    if len(local) > 1:
+        return devices.run_on_devices(jobs, int(n_jobs), static,
+                                      options.get("lanes", DEFAULT_LANES),
+                                      options.get("narrowest"), local)
+    return program.run_jit(jobs, n_jobs, **static)
 
 
 def compile_pool(jobs: Jobs, agent: Agent, n_episodes: int, height: int, width: int, *,
