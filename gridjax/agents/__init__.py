@@ -64,8 +64,8 @@ HQ_OPTIONS = {
     "low_actions": LOW_ACTIONS,
     "clear_low_traces_on_block": (False, True),
 }
-"""The hierarchical agent's readings of the text, each option's values, the variants'
-first."""
+"""The hierarchical agent's readings of the text, each option's values, the thesis and
+described variants' first."""
 _AGENT_QUIRKS = {
     "qlambda": ("keep_traces_between_episodes", "cap_counts_extra_step"),
     "forgetting": ("keep_traces_between_episodes", "cap_counts_extra_step"),

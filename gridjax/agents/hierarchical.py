@@ -19,7 +19,8 @@ Options (quirks of the listing, all on in the thesis variant):
   computed after the high level has moved to the new block, so it is always 0 (quirk 4);
   off: computed before.
 
-Options where the text leaves HQ open (both variants take the first reading named):
+Options where the text leaves HQ open (the thesis and described variants take the first
+reading named, the reported one :data:`REPORTED`'s):
 - ``high_reward``: what the high level learns from when it chooses a direction. "step":
   the last step's reward (A.2.10 as listed); "sum": the rewards summed since the direction
   was chosen (§6.3's "receives reward ... only upon transition" read as the stay's reward);
