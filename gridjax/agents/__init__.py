@@ -118,7 +118,8 @@ class Agent:
         ``start_episode``, ``step``, ``end_episode``, ``action`` and ``values``."""
         o = dict(self.options)
         if self.name == "penalty_value":
-            return PenaltyValueAgent(height, width, init_values=o["init_values"])
+            return PenaltyValueAgent(height, width, init_values=o["init_values"],
+                                     rounding=rounds_products(o["rounding"], self.variant))
 
         def table(n_states, capacity, **kwargs):
             return TabularQ(n_states, keep_traces_between_episodes=o[
@@ -189,9 +190,9 @@ def make(name: str, variant: str = "thesis", **kwargs) -> Agent:
     # its episodes at the block by default (A.3.3); "goal_cell" poses QL's task.
     options["termination"] = "goal_block" if name == "hierarchical" else "goal_cell"
     options["reduction"] = 5
+    options["rounding"] = "auto"
     if name != "penalty_value":
         options["trace"] = "sparse"
-        options["rounding"] = "auto"
     if name in ("feature", "hierarchical"):
         options["feature_size"] = 3
     if name == "penalty_value":
@@ -262,7 +263,7 @@ def _check_options(options: dict) -> None:
                          f"{TERMINATIONS}")
     if "trace" in options and options["trace"] not in TRACES:
         raise ValueError(f"trace: {options['trace']!r} is not one of {TRACES}")
-    if "rounding" in options and options["rounding"] not in ROUNDINGS:
+    if options["rounding"] not in ROUNDINGS:
         raise ValueError(f"rounding: {options['rounding']!r} is not one of {ROUNDINGS}")
     if "init_values" in options and options["init_values"] not in INIT_VALUES:
         raise ValueError(f"init_values: {options['init_values']!r} is not one of "

@@ -60,7 +60,7 @@ import jax
 import jax.numpy as jnp
 
 from gridjax import features
-from gridjax.agents import traces
+from gridjax.agents import rounding, traces
 from gridjax.agents.feature import feature_of
 from gridjax.agents.tabular import QParams, Table, TabularQ
 from gridjax.env import NUM_ACTIONS, EnvParams, EnvState
@@ -267,7 +267,8 @@ class HierarchicalAgent:
             bonus = jnp.where(moved_block, self.high.row(state.high, block).max()
                               - self.high.row(state.high, old_block).max(), 0)
         if self.low_reward_as_coded:
-            low_reward = 5 * reward + (direction == state.low.action) + bonus
+            low_reward = (rounding.product(5, reward, self.low.rounded)
+                          + (direction == state.low.action) + bonus)
         else:
             low_reward = self._low_reward(params.low_reward, collided, bonus > 0,
                                           state.action, state.direction)

@@ -22,6 +22,7 @@ import jax
 import jax.numpy as jnp
 
 from gridjax import maps
+from gridjax.agents import rounding
 from gridjax.env import MOVES, EnvParams, EnvState
 from gridjax.validation import check_range
 
@@ -57,6 +58,7 @@ class PenaltyValueAgent:
     height: int
     width: int
     init_values: str = "manhattan"
+    rounding: str = "fused"
 
     def _cell(self, position):
         return position[0] * self.width + position[1]
@@ -93,8 +95,10 @@ class PenaltyValueAgent:
         """Eq. 4.1, then Eq. 4.2 from the new cell; with ``active`` false the state comes
         back unchanged."""
         s, s_next = self._cell(state.position), self._cell(env_state.position)
-        learned = ((1 - params.alpha) * state.values[s]
-                   + params.alpha * (reward + params.gamma * state.values[s_next]))
+        rounded = rounding.rounded(self.rounding)  # Eq. 4.1 in its own order, as the text's
+        learned = (rounding.product(1 - params.alpha, state.values[s], rounded)
+                   + rounding.product(params.alpha, reward + rounding.product(
+                       params.gamma, state.values[s_next], rounded), rounded))
         values = state.values.at[s].set(jnp.where(active, learned, state.values[s]))
         keep = lambda new, old: jnp.where(active, new, old)
         action = self.greedy_action(values, env_state.grid, env_state.position)

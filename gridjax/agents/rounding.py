@@ -13,7 +13,7 @@ from __future__ import annotations
 import jax
 import jax.numpy as jnp
 
-__all__ = ["ROUNDINGS", "product", "rounds_products"]
+__all__ = ["ROUNDINGS", "product", "rounded", "rounds_products"]
 
 ROUNDINGS = ("auto", "listing", "fused")
 """An agent's ``rounding`` option: ``"listing"``, every product rounded before it is added;
@@ -29,6 +29,13 @@ def rounds_products(rounding: str, variant: str) -> str:
     if rounding != "auto":
         return rounding
     return "listing_in_float64" if variant == "thesis" else "fused"
+
+
+def rounded(rounding: str) -> bool:
+    """Whether a learner with ``rounding`` (as :func:`rounds_products` gives it) rounds its
+    products: read when traced, as the dtype it computes in is."""
+    return rounding == "listing" or (rounding == "listing_in_float64"
+                                     and jnp.result_type(float) == jnp.float64)
 
 
 def product(a, b, rounded: bool) -> jax.Array:

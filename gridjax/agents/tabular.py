@@ -21,7 +21,7 @@ import jax
 import jax.numpy as jnp
 
 from gridjax.agents import traces
-from gridjax.agents.rounding import product
+from gridjax.agents import rounding
 from gridjax.env import NUM_ACTIONS
 from gridjax.validation import check_range
 
@@ -98,11 +98,9 @@ class TabularQ:
                      episodes=jnp.int32(0), state=jnp.int32(0), action=jnp.int32(0))
 
     @property
-    def _rounded(self) -> bool:
-        """Whether products are rounded before they are added (static; read when traced,
-        as the dtype is)."""
-        return self.rounding == "listing" or (self.rounding == "listing_in_float64"
-                                              and jnp.result_type(float) == jnp.float64)
+    def rounded(self) -> bool:
+        """Whether products are rounded before they are added (static; read when traced)."""
+        return rounding.rounded(self.rounding)
 
     def row(self, table: Table, state) -> jax.Array:
         """Q[state, :]."""
@@ -161,10 +159,10 @@ class TabularQ:
         best = self._best(row)
         best = jnp.where(row[new_action] == row[best], new_action, best)
         entry = table.state * NUM_ACTIONS + table.action
-        delta = (reward + product(gamma, row[best], self._rounded)
+        delta = (reward + rounding.product(gamma, row[best], self.rounded)
                  - traces.read(table.q, table.trace, entry))
         q, trace = traces.update(table.q, table.trace, entry, params.alpha * delta, active,
-                                 self._rounded)
+                                 self.rounded)
         visited = table.visited
         if self.forgetting:  # f[s, a] = 1
             visited = visited.at[entry].set(jnp.where(active, table.episodes, visited[entry]))
