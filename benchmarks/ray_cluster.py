@@ -127,6 +127,9 @@ def main() -> None:
     finally:
         for pid in processes(os.readlink("/proc/self/ns/net")):
             os.kill(pid, signal.SIGKILL)
+        pointer = Path(tempfile.gettempdir()) / "ray" / "ray_current_cluster"
+        if pointer.exists() and pointer.read_text().strip() == f"127.0.0.1:{PORT}":
+            pointer.unlink()  # `ray start`'s note of the cluster ended, for `ray.init()`
     print(json.dumps(measured, indent=2))
     if args.json:
         Path(args.json).write_text(json.dumps(measured, indent=2) + "\n")

@@ -116,6 +116,8 @@ class RayExecutor:
                  num_cpus: int | None = None):
         ray = _ray()
         _check_reachable(address)
+        self._running: dict = {}  # future: its task
+        self.messages = None
         self._connected = not ray.is_initialized()
         if self._connected:
             ray.init(address=address, num_cpus=num_cpus, include_dashboard=False,
@@ -136,7 +138,6 @@ class RayExecutor:
         self._remote = ray.remote(num_cpus=1, max_retries=MAX_RETRIES)(_call)
         self.workers = max(1, int(ray.cluster_resources().get("CPU", 1)))
         self.cache: dict = {}  # what this process compiles (the jobs' maps)
-        self._running: dict = {}
 
     @staticmethod
     def _check_cluster(ray) -> None:
@@ -191,10 +192,11 @@ class RayExecutor:
         started one); ``failed``: the tasks still running cancelled first."""
         ray = sys.modules["ray"]
         if failed:
-            for ref in list(getattr(self, "_running", {}).values()):
+            for ref in list(self._running.values()):
                 ray.cancel(ref, force=True)
-        if hasattr(self, "messages") and not self._connected:
+        if self.messages is not None and not self._connected:
             self.messages.shutdown()
+            self.messages = None
         if self._connected and ray.is_initialized():
             ray.shutdown()
             self._connected = False

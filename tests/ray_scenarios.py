@@ -60,7 +60,7 @@ def main(out: Path) -> None:
     (out / "namespace").write_text(os.readlink("/proc/self/ns/net"))  # for the cleanup
     outcomes = {}
     cfg = sweep.load_config(QUICK)
-    ray.init(num_cpus=2, include_dashboard=False, log_to_driver=False)
+    ray.init(address="local", num_cpus=2, include_dashboard=False, log_to_driver=False)
     try:
         with ray_executor.RayExecutor() as executor:
             outcomes["workers"] = executor.workers
