@@ -381,15 +381,15 @@ def build_parser() -> argparse.ArgumentParser:
     move.add_argument("--out", default="reproduction/results/transfer",
                       help="results root (default reproduction/results/transfer)")
     move.add_argument("--pairs", type=int,
-                      help="pairs of maps (default: 32 for the described variant ending at "
-                           "the goal block, 16 for it at the goal cell and for the thesis "
-                           "variant at the block, 8 for that at the cell)")
+                      help="pairs of maps (default: 32 for the described and the reported "
+                           "variants ending at the goal block, 16 for them at the goal cell "
+                           "and for the thesis variant at the block, 8 for that at the cell)")
     move.add_argument("--train-episodes", type=int, help="training episodes (default 300)")
     move.add_argument("--eval-episodes", type=int,
                       help="evaluation episodes per agent and condition (default 20)")
     move.add_argument("--size", type=int, help="map side (default 32)")
     move.add_argument("--density", type=float, help="obstacle density in [0, 1) (default 0.2)")
-    move.add_argument("--variant", help="thesis or described (default described)")
+    move.add_argument("--variant", help="thesis, described or reported (default described)")
     move.add_argument("--termination", help="goal_block or goal_cell (default goal_block)")
     move.add_argument("--max-steps", type=int, help="steps per episode cap (default 5000)")
     move.add_argument("--greedy", action="store_const", const=True,

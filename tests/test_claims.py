@@ -152,7 +152,8 @@ def test_the_verdict_rules_by_hand():
     assert set(claims.RULES) == {claims.REPRODUCED, claims.TIED, claims.DIRECTION,
                                  claims.NOT_REPRODUCED, claims.OPPOSITE,
                                  claims.ONLY_TERMINATION, claims.ONLY_THESIS,
-                                 claims.ONLY_DESCRIBED, claims.MIXED, claims.TOO_FEW,
+                                 claims.ONLY_DESCRIBED, claims.ONLY_REPORTED, claims.MIXED,
+                                 claims.TOO_FEW,
                                  claims.NOT_RUN}
 
 
@@ -169,3 +170,23 @@ def test_an_unbounded_improvement_is_reported_as_a_speed_up():
         "speed-up 0.010× [0.005, 0.020] at density 0.3: 100 times as slow (n = 20)")
     assert measured(0.14, 0.05, 0.2).startswith("improvement +14.0 % [+5.0, +20.0]")
     assert measured(-0.5, -0.8, -0.2).startswith("improvement -50.0 %")
+
+
+def test_the_reported_hierarchical_agent_is_measured_against_the_described_q_lambda():
+    reported = {"name": "hierarchical", "variant": "reported", "termination": "goal_block"}
+    res = made({"hq-reported-block": reported} | QL, "env.dynamic_period",
+               {"hq-reported-block": {1: 50.0}, "ql-described": {1: 100.0},
+                "ql-thesis": {1: 60.0}})
+    outcome = claims.check(THIRTY_FIVE, res)
+    [measured] = outcome.measurements
+    assert measured.label == "hq-reported-block" and measured.baseline == "ql-described"
+    assert outcome.verdict == claims.REPRODUCED  # 50 % faster: within a factor 2 of 35 %
+
+
+def test_a_claim_that_only_the_reported_variant_reproduces_says_so():
+    reported = {"name": "hierarchical", "variant": "reported", "termination": "goal_block"}
+    tables = {"hq-reported-block": reported, "hq-described-block": HQ["hq-described-block"]}
+    res = made(tables | QL, "env.dynamic_period",
+               {"hq-reported-block": {1: 65.0}, "hq-described-block": {1: 130.0},
+                "ql-described": {1: 100.0}, "ql-thesis": {1: 100.0}})
+    assert claims.check(THIRTY_FIVE, res).verdict == claims.ONLY_REPORTED

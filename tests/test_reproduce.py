@@ -52,13 +52,17 @@ def test_every_thesis_config_validates_and_is_reported(capsys):
 
 
 def test_the_configs_run_both_variants_and_both_hierarchical_endings():
+    """Every config runs the listing's agents and the text's, every hierarchical one the
+    reported reading beside them, and every figure's hierarchical agents end both ways."""
     for cfg in reproduce.thesis_configs(ROOT / "sweeps"):
         tables = cfg.agent_tables
-        assert {t.get("variant", "thesis") for t in tables} == {"thesis", "described"}
-        if cfg.name.startswith("figure_6_") and any(t["name"] == "hierarchical"
-                                                     for t in tables):
-            assert {t["termination"] for t in tables if t["name"] == "hierarchical"} == {
-                "goal_block", "goal_cell"}
+        hierarchical = any(t["name"] == "hierarchical" for t in tables)
+        assert {t.get("variant", "thesis") for t in tables} == {"thesis", "described"} | (
+            {"reported"} if hierarchical else set())
+        if cfg.name.startswith("figure_6_") and hierarchical:
+            for variant in ("thesis", "described", "reported"):
+                assert {t["termination"] for t in tables if t["name"] == "hierarchical"
+                        and t["variant"] == variant} == {"goal_block", "goal_cell"}
 
 
 def test_every_config_runs_end_to_end_at_a_tiny_size(tiny_run):
@@ -97,6 +101,7 @@ def test_the_report_of_tiny_results_has_every_section(tiny_run, monkeypatch, cap
     assert "too few trials to decide" in text
     assert "140.5†" in text and "327†" in text  # the thesis's defective entries
     assert "## Differences from the thesis, and its defects" in text
+    assert "## The hierarchical agent the thesis reports (§4.3–§6.3)\n\nNot run: `" in text
     # the thesis's numbers drawn beside gridjax's: its table rows, its claims' numbers
     for plot in ("table_6_1/plots/thesis_group0_agent_alpha.png",
                  "figure_6_07_and_10/plots/thesis_figure_6_10_ratio.png",
@@ -145,3 +150,14 @@ def test_the_transfer_experiment_is_run_and_reported_where_it_exists(tmp_path, m
     (tmp_path / "transfer").mkdir()
     assert "## Knowledge transfer (§5.3)\n\nswapped low levels in transfer" in (
         report.render(tmp_path))
+
+
+def test_the_report_shows_the_hierarchical_study_where_it_was_run(tmp_path):
+    study = tmp_path / "hq_study"
+    (study / "confirm").mkdir(parents=True)
+    (study / "summary.md").write_text("| step | reading |\n| 0 | `described` |\n")
+    (study / "confirm" / "summary.md").write_text("| confirm | `reported` |\n")
+    text = report.render(tmp_path)
+    section = text.split("## The hierarchical agent the thesis reports (§4.3–§6.3)")[1]
+    assert "| 0 | `described` |" in section and "| confirm | `reported` |" in section
+    assert section.index("### One factor at a time") < section.index("### The nearest")

@@ -276,7 +276,8 @@ def test_the_command_line_runs_an_experiment(experiment, tmp_path, capsys):
     (["--eval-episodes", "0"], r"eval_episodes: 0 is not an integer in \[1, inf\]"),
     (["--density", "1"], r"density: 1.0 is outside \[0, 1\)"),
     (["--density", "-0.1"], r"density: -0.1 is outside \[0, 1\)"),
-    (["--variant", "fancy"], r"variant: 'fancy' is not one of \('thesis', 'described'\)"),
+    (["--variant", "fancy"],
+     r"variant: 'fancy' is not one of \('thesis', 'described', 'reported'\)"),
     (["--termination", "goal"], r"termination: 'goal' is not one of"),
     (["--size", "1"], r"size: 1 is not an integer in \[2, inf\]"),
 ])

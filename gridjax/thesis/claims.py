@@ -21,11 +21,12 @@ from gridjax.results import Results
 from gridjax.thesis import published
 from gridjax.thesis.published import Claim
 
-__all__ = ["agent_params", "beside", "best_verdict", "bootstrap", "check", "combine",
-           "DIRECTION", "direction_verdict", "MAGNITUDE_FACTOR", "magnitude_verdict",
-           "Measurement", "MIN_TRIALS", "MIXED", "NOT_REPRODUCED", "NOT_RUN", "ONLY_DESCRIBED",
-           "ONLY_TERMINATION", "ONLY_THESIS", "OPPOSITE", "Outcome", "parameter", "REPRODUCED",
-           "RESAMPLES", "RULES", "TIED", "TOO_FEW"]
+__all__ = ["agent_params", "BASELINE_VARIANT", "beside", "best_verdict", "bootstrap", "check",
+           "combine", "DIRECTION", "direction_verdict", "MAGNITUDE_FACTOR",
+           "magnitude_verdict", "Measurement", "MIN_TRIALS", "MIXED", "NOT_REPRODUCED",
+           "NOT_RUN", "ONLY_DESCRIBED", "ONLY_REPORTED", "ONLY_TERMINATION", "ONLY_THESIS",
+           "OPPOSITE", "Outcome", "parameter", "REPRODUCED", "RESAMPLES", "RULES", "TIED",
+           "TOO_FEW"]
 
 REPRODUCED = "reproduced"
 TIED = "reproduced within noise"
@@ -35,6 +36,7 @@ OPPOSITE = "not reproduced: the opposite holds"
 ONLY_TERMINATION = "reproduced only with the thesis's termination rule"
 ONLY_THESIS = "reproduced only with the thesis variant"
 ONLY_DESCRIBED = "reproduced only with the described variant"
+ONLY_REPORTED = "reproduced only with the reported variant"
 MIXED = "mixed"
 TOO_FEW = "too few trials to decide"
 NOT_RUN = "not run"
@@ -65,6 +67,9 @@ RULES = {
                  "of the text's.",
     ONLY_DESCRIBED: "the claim holds for every agent of the text's variant and for none of "
                     "the listing's.",
+    ONLY_REPORTED: "the claim holds for every agent of the reported variant (the "
+                   "hierarchical agent's reading nearest the thesis's numbers) and for none "
+                   "of the others.",
     MIXED: "the agents disagree in another way; the verdict for the thesis's own agent "
            "(the listing's variant with its termination rule) is given beside it.",
     TOO_FEW: f"fewer than {MIN_TRIALS} trials per point: no interval worth the name.",
@@ -73,7 +78,8 @@ RULES = {
 """Each verdict and the rule that gives it. Every agent of the claim's kind gets one of the
 first five (or "too few trials"); the claim's verdict combines them: the one they share,
 else the first of "only with the thesis's termination rule", "only with the thesis
-variant", "only with the described variant" that fits, else "mixed"."""
+variant", "only with the described variant", "only with the reported variant" that fits,
+else "mixed"."""
 
 
 @dataclasses.dataclass(frozen=True)
@@ -140,7 +146,8 @@ def combine(measurements: list[Measurement]) -> tuple[str, str]:
     holds = lambda m: m.verdict in (REPRODUCED, TIED)
     splits = ((ONLY_TERMINATION, lambda m: m.thesis_termination),
               (ONLY_THESIS, lambda m: m.variant == "thesis"),
-              (ONLY_DESCRIBED, lambda m: m.variant == "described"))
+              (ONLY_DESCRIBED, lambda m: m.variant == "described"),
+              (ONLY_REPORTED, lambda m: m.variant == "reported"))
     for verdict, side in splits:
         mine = [m for m in measurements if side(m)]
         other = [m for m in measurements if not side(m)]
@@ -243,6 +250,12 @@ def _lookup(series: dict, value):
     return next((s for v, s in series.items() if _same(v, value)), None)
 
 
+BASELINE_VARIANT = {"reported": "described"}
+"""The baseline's variant for an agent of another (the same by default): the reported
+hierarchical agent is the described one with a reading of what the text leaves open, and is
+compared with the described Q(λ)."""
+
+
 def check(claim: Claim, res: Results | None) -> Outcome:
     """Measure ``claim`` on ``res`` (None: not run) for every agent of its kind."""
     if res is None:
@@ -253,8 +266,9 @@ def check(claim: Claim, res: Results | None) -> Outcome:
     for agent in (a for a in found if a.name == claim.agent):
         baseline = None
         if claim.baseline:
+            variant = BASELINE_VARIANT.get(agent.variant, agent.variant)
             baseline = next((b for b in found if b.name == claim.baseline
-                             and b.variant == agent.variant), None)
+                             and b.variant == variant), None)
             if baseline is None:
                 continue
         measured = None if group is None else _measure(claim, res, group, agent, baseline)

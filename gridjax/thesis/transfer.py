@@ -95,7 +95,8 @@ COMPLETE_MARGIN = 0.05
 SMALL_DROP = 0.25
 """The verdict's thresholds, as shares of the own condition's mean (see :func:`verdict`)."""
 DEFAULT_PAIRS = {("described", "goal_block"): 32, ("thesis", "goal_block"): 16,
-                 ("described", "goal_cell"): 16, ("thesis", "goal_cell"): 8}
+                 ("described", "goal_cell"): 16, ("thesis", "goal_cell"): 8,
+                 ("reported", "goal_block"): 32, ("reported", "goal_cell"): 16}
 """Pairs per experiment by default, (variant, termination): each runs in one to three
 minutes on two cores at the thesis's size. Fewer where episodes often run to the
 5000-step cap: the thesis variant's HQ is stuck in most of them, and ending at the goal
@@ -505,7 +506,8 @@ DEFAULT_EXPERIMENTS = tuple(
     for (variant, termination), pairs in DEFAULT_PAIRS.items())
 """The default experiments: the described HQ and the thesis's (the listing's quirks
 included) on the thesis's task, ending at the goal's block (A.3.3), then both on Q(λ)'s
-task, ending at the goal cell; evaluation ε-greedy without learning."""
+task, ending at the goal cell; then the reported HQ (the reading nearest the thesis's
+numbers) on both; evaluation ε-greedy without learning."""
 
 
 def run_default(out_dir: Path = RESULTS_DIR, trials: int | None = None,
