@@ -13,6 +13,7 @@ is missing is reported as not run.
 
 from __future__ import annotations
 
+import json
 import os
 from pathlib import Path
 
@@ -408,15 +409,25 @@ def _rerun(results_dir: Path, loaded: dict, states: dict, link) -> str:
              "give every setting chosen where the thesis is silent), run into "
              f"`{link(results_dir)}/<config>/`. The README's \"Reproducing the thesis\" "
              "gives the estimated cost of each. The runs behind this report:", "",
-             "| config | points | trials | episodes | agent-steps | run s | compile s | "
-             "finished |", "| --- | ---: | ---: | ---: | ---: | ---: | ---: | --- |"]
+             "| config | points | trials | episodes | agent-steps | wall s | compile s | "
+             "M agent-steps/s | finished |",
+             "| --- | ---: | ---: | ---: | ---: | ---: | ---: | ---: | --- |"]
+    steps = wall = 0.0
     for name, res in loaded.items():
         if res is None:
-            lines.append(f"| `{name}` | {states[name].lower()} | | | | | | |")
+            lines.append(f"| `{name}` | {states[name].lower()} | | | | | | | |")
             continue
         m = res.manifest
+        steps, wall = steps + m["agent_steps"], wall + m["wall_s"]
         lines.append(f"| `{name}` | {m['points']} | {m['trials']} | {m['episodes']} | "
-                     f"{m['agent_steps']:,} | {m['run_s']:.0f} | {m['compile_s']:.0f} | "
+                     f"{m['agent_steps']:,} | {m['wall_s']:.0f} | {m['compile_s']:.0f} | "
+                     f"{m['agent_steps'] / m['wall_s'] / 1e6:.2f} | "
                      f"{m['finished']} on {m['machine']} |")
+    transfer_s = sum(json.loads(path.read_text())["wall_s"]
+                     for path in sorted((results_dir / "transfer").glob("*/manifest.json")))
+    if wall:
+        lines += ["", f"In all: {steps:,.0f} agent-steps in {wall / 60:.1f} minutes of sweeps "
+                  f"({steps / wall / 1e6:.2f} M agent-steps/s, compiling included), and "
+                  f"{transfer_s / 60:.1f} minutes of §5.3's experiments."]
     return "\n".join(lines)
 
