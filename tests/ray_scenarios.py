@@ -48,6 +48,20 @@ def _running_chunk() -> int | None:
     return None
 
 
+def _driver_killed(command: list[str], chunks: Path) -> list:
+    """``command`` killed (SIGKILL) once it has saved a chunk, then run again to its end:
+    the chunks saved when it was killed, and the second run's exit status and errors."""
+    driver = subprocess.Popen(command, stderr=subprocess.DEVNULL)
+    deadline = time.monotonic() + 300
+    while not list(chunks.glob("*.npz")) and time.monotonic() < deadline:
+        time.sleep(0.05)
+    driver.kill()
+    driver.wait()
+    saved = len(list(chunks.glob("*.npz")))
+    again = subprocess.run(command, capture_output=True, text=True, timeout=300)
+    return [saved, again.returncode, again.stderr[-2000:]]
+
+
 def _error(make) -> str | None:
     try:
         make()
@@ -85,12 +99,15 @@ def main(out: Path) -> None:
             outcomes["killed"] = killed
 
         address = ray.get_runtime_context().gcs_address
-        command = subprocess.run(
-            [sys.executable, "-m", "gridjax.cli", "sweep", str(QUICK), "--trials", "4",
-             "--episodes", "5", "--lanes", "4", "--quiet", "--executor", "ray",
-             "--address", address, "--out", str(out / "command")],
-            capture_output=True, text=True, timeout=300)
-        outcomes["command"] = [command.returncode, command.stderr[-2000:]]
+        command = lambda sizes, name: [
+            sys.executable, "-m", "gridjax.cli", "sweep", str(QUICK), "--trials",
+            str(sizes["trials"]), "--episodes", str(sizes["episodes"]), "--lanes", "4",
+            "--quiet", "--executor", "ray", "--address", address, "--out", str(out / name)]
+        done = subprocess.run(command(SMALL, "command"), capture_output=True, text=True,
+                              timeout=300)
+        outcomes["command"] = [done.returncode, done.stderr[-2000:]]
+        outcomes["driver_killed"] = _driver_killed(command(LONGER, "driver-killed"),
+                                                   out / "driver-killed" / "chunks")
 
         ray_executor.DISTRIBUTION = "gridjax-not-installed"
         outcomes["no_gridjax"] = _error(ray_executor.RayExecutor)

@@ -1,6 +1,6 @@
 """The Ray executor: a sweep's chunks as tasks of a local Ray instance give the local
-executor's results, also with a Ray worker killed in the middle of a chunk and from the
-command line; and its bad input (Ray missing, an address that does not answer, a cluster
+executor's results, also with a Ray worker killed in the middle of a chunk, from the
+command line, and with the command killed and run again; and its bad input (Ray missing, an address that does not answer, a cluster
 without gridjax) is one clear error before any work.
 
 The Ray instance runs in a network namespace of its own, where loopback is all there is
@@ -98,11 +98,24 @@ def test_ray_tasks_give_the_local_executors_results(scenarios, tmp_path_factory)
     assert results.load(out / "small").manifest["workers"] == 2
 
 
-def test_a_ray_worker_killed_midway_is_run_again_to_the_same_results(scenarios,
-                                                                     tmp_path_factory):
+@pytest.fixture(scope="module")
+def longer(tmp_path_factory):
+    """The local executor's run of the scenarios' longer sweep."""
+    return _local(tmp_path_factory, "longer", trials=4, episodes=40)
+
+
+def test_a_ray_worker_killed_midway_is_run_again_to_the_same_results(scenarios, longer):
     outcomes, out = scenarios
     assert len(outcomes["killed"]) == 1
-    _same(_local(tmp_path_factory, "longer", trials=4, episodes=40), out / "killed")
+    _same(longer, out / "killed")
+
+
+def test_the_driver_killed_continues_from_its_chunks_when_run_again(scenarios, longer):
+    outcomes, out = scenarios
+    saved, code, stderr = outcomes["driver_killed"]
+    assert 1 <= saved < len(list((longer.directory / "chunks").iterdir()))
+    assert code == 0, stderr
+    _same(longer, out / "driver-killed")
 
 
 def test_the_command_runs_on_a_cluster_at_an_address(scenarios):
