@@ -17,9 +17,12 @@ import importlib.metadata
 import logging
 import os
 import pickle
+import shutil
 import socket
 import sys
 import tempfile
+import time
+import uuid
 from pathlib import Path
 from typing import Callable
 
@@ -27,7 +30,7 @@ from gridjax import workers as processes
 from gridjax.version import __version__
 
 __all__ = ["CHECK_TIMEOUT_S", "CONNECT_TIMEOUT_S", "DISTRIBUTION", "MAX_RETRIES",
-           "RayExecutor"]
+           "PROGRESS_EVERY_S", "RayExecutor"]
 
 MAX_RETRIES = 3
 """Times Ray runs a chunk again whose worker died (killed, out of memory, its node gone)
@@ -37,10 +40,12 @@ CONNECT_TIMEOUT_S = 5.0
 """Seconds to wait for a cluster's address to answer before saying it does not."""
 CHECK_TIMEOUT_S = 120.0
 """Seconds to wait for the cluster's first task (which starts a worker process)."""
+PROGRESS_EVERY_S = 1.0
+"""Seconds between two progress messages of a Ray worker, at least (see :class:`_Posted`)."""
 DISTRIBUTION = "gridjax"
 """The package the cluster's workers must have installed, at this version."""
 _CORES = Path(tempfile.gettempdir()) / "gridjax-cores"
-_process: dict = {}  # in a Ray worker: whether it is set up, the core it holds
+_process: dict = {}  # in a Ray worker: the executor it is set up for, the core it holds
 
 
 def _ray():
@@ -87,14 +92,37 @@ def _claim_core() -> None:
         return
 
 
+class _Posted:
+    """A worker's end of the driver's progress queue (a Ray actor): at most one message
+    every :data:`PROGRESS_EVERY_S`, sent without waiting for the queue to take it. Each
+    message is a task of the actor, dear beside a pool's segment: a chunk's every report
+    sent, even unawaited, cost more than its run (RESULTS.md item 70). A message holds a
+    chunk's totals so far, so one dropped loses nothing but its moment; those of one
+    worker arrive in the order sent."""
+
+    def __init__(self, queue):
+        self.queue, self.sent = queue, -PROGRESS_EVERY_S
+
+    def put(self, message) -> None:
+        now = time.monotonic()
+        if now - self.sent >= PROGRESS_EVERY_S:
+            self.sent = now
+            self.queue.actor.put_nowait.remote(message)
+
+
 def _call(setup: dict, payload: bytes):
     """In a Ray worker: ``function(*args)`` of ``payload`` (pickled, so that its arrays
     are not made before JAX is set up), the process set up as a local worker first
-    (:func:`gridjax.workers.become`, with ``setup``'s progress queue and settings)."""
-    if "ready" not in _process:
-        _claim_core()
-        processes.become(setup["messages"], setup["settings"], setup["xla_flags"], None)
-        _process["ready"] = True
+    (:func:`gridjax.workers.become`, with ``setup``'s progress queue and settings, and the
+    directory in which the driver's workers on this node share what they compile)."""
+    if _process.get("executor") != setup["shared"]:  # this executor's first task here
+        if "core" not in _process:
+            _claim_core()
+        shared = Path(tempfile.gettempdir()) / setup["shared"]
+        shared.mkdir(exist_ok=True)
+        processes.become(_Posted(setup["messages"]), setup["settings"], setup["xla_flags"],
+                         shared)
+        _process["executor"] = setup["shared"]
     function, args = pickle.loads(payload)
     return function(*args)
 
@@ -117,11 +145,15 @@ class RayExecutor:
         ray = _ray()
         _check_reachable(address)
         self._running: dict = {}  # future: its task
-        self.messages = None
+        self.messages = self._shared = None
         self._connected = not ray.is_initialized()
         if self._connected:
-            ray.init(address=address, num_cpus=num_cpus, include_dashboard=False,
-                     log_to_driver=False, logging_level=logging.WARNING)
+            try:
+                ray.init(address=address, num_cpus=num_cpus, include_dashboard=False,
+                         log_to_driver=False, logging_level=logging.WARNING)
+            except ConnectionError as error:  # it answers, but is not a Ray cluster's head
+                raise ValueError(f"--address {address}: no Ray cluster there ({error}); "
+                                 f"give the address `ray start --head` printed") from None
         try:
             self._check_cluster(ray)
             from ray.util.queue import Queue
@@ -133,8 +165,10 @@ class RayExecutor:
         settings = processes.jax_settings()
         if cache_dir is not None:
             settings["jax_compilation_cache_dir"] = str(cache_dir)
+        self._shared = f"gridjax-executables-ray-{uuid.uuid4().hex}"
         self._setup = ray.put(dict(messages=self.messages, settings=settings,
-                                   xla_flags=os.environ.get("XLA_FLAGS", "")))
+                                   xla_flags=os.environ.get("XLA_FLAGS", ""),
+                                   shared=self._shared))
         self._remote = ray.remote(num_cpus=1, max_retries=MAX_RETRIES)(_call)
         self.workers = max(1, int(ray.cluster_resources().get("CPU", 1)))
         self.cache: dict = {}  # what this process compiles (the jobs' maps)
@@ -187,6 +221,19 @@ class RayExecutor:
         return (f"a chunk's Ray worker ended {MAX_RETRIES + 1} times "
                 f"({type(error).__name__}{f': {detail}' if detail else ''})")
 
+    def _remove_shared(self, ray) -> None:
+        """The directory of shared executables removed on every node (a driver killed
+        leaves it in the nodes' temporary directories)."""
+        from ray.util.scheduling_strategies import NodeAffinitySchedulingStrategy
+
+        remove = ray.remote(num_cpus=0)(shutil.rmtree)
+        path = str(Path(tempfile.gettempdir()) / self._shared)
+        done = [remove.options(scheduling_strategy=NodeAffinitySchedulingStrategy(
+                    node["NodeID"], soft=False)).remote(path, ignore_errors=True)
+                for node in ray.nodes() if node["Alive"]]
+        ray.wait(done, num_returns=len(done), timeout=CHECK_TIMEOUT_S)
+        self._shared = None
+
     def close(self, failed: bool = False) -> None:
         """Disconnect from the cluster (stopping the instance ``ray.init`` started, if it
         started one); ``failed``: the tasks still running cancelled first."""
@@ -194,6 +241,8 @@ class RayExecutor:
         if failed:
             for ref in list(self._running.values()):
                 ray.cancel(ref, force=True)
+        if self._shared is not None:
+            self._remove_shared(ray)
         if self.messages is not None and not self._connected:
             self.messages.shutdown()
             self.messages = None

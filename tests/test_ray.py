@@ -152,3 +152,15 @@ def test_an_address_needs_the_ray_executor(capsys):
     assert cli.main(["sweep", str(QUICK), "--address", "127.0.0.1:6379"]) == 2
     assert "--address: a Ray cluster's address; give it with --executor ray" in (
         capsys.readouterr().err)
+
+
+def test_a_chunk_whose_worker_ends_every_time_is_named_and_other_errors_are_not():
+    ray = pytest.importorskip("ray")
+    from gridjax import ray_executor
+
+    executor = object.__new__(ray_executor.RayExecutor)  # what it says needs no cluster
+    assert executor.lost(ray.exceptions.WorkerCrashedError()).startswith(
+        "a chunk's Ray worker ended 4 times (WorkerCrashedError")
+    assert executor.lost(ValueError("a map with no path")) is None
+    with pytest.raises(ValueError, match="give the cluster's head as host:port"):
+        ray_executor._check_reachable("head-without-a-port")

@@ -20,12 +20,15 @@ from pathlib import Path
 import jax
 from jax.experimental import serialize_executable
 
-__all__ = ["CACHE_HIT", "compile_to_share", "POLL_S", "SharedExecutables", "WAIT_S"]
+__all__ = ["ABANDONED_EVERY", "CACHE_HIT", "compile_to_share", "POLL_S", "SharedExecutables",
+           "WAIT_S"]
 
 WAIT_S = 600.0
 """Seconds a process waits for a piece another claimed before compiling it itself (a
 process that fails to compile a piece says so at once)."""
 POLL_S = 0.005
+ABANDONED_EVERY = 100
+"""Polls between two looks at whether the process that claimed a piece has ended."""
 CACHE_HIT = "/jax/compilation_cache/cache_hits"
 """The event JAX records when its persistent compilation cache gives an executable."""
 _cache_hits = 0
@@ -67,12 +70,25 @@ class SharedExecutables:
 
     def claim(self, piece: tuple) -> bool:
         """Whether this process is the first to claim ``piece`` (it must then :meth:`save`
-        it or :meth:`give_up`)."""
+        it or :meth:`give_up`); the claim names this process."""
         try:
-            os.close(os.open(self._path(piece, ".claim"), os.O_CREAT | os.O_EXCL | os.O_WRONLY))
+            handle = os.open(self._path(piece, ".claim"), os.O_CREAT | os.O_EXCL | os.O_WRONLY)
         except FileExistsError:
             return False
+        with os.fdopen(handle, "w") as file:
+            file.write(str(os.getpid()))
         return True
+
+    def _abandoned(self, piece: tuple) -> bool:
+        """Whether the process that claimed ``piece`` has ended (killed while compiling
+        it: a Ray task then runs again, where a local worker's death ends the sweep)."""
+        try:
+            os.kill(int(self._path(piece, ".claim").read_text()), 0)
+        except ProcessLookupError:
+            return True
+        except (ValueError, OSError):  # not yet written; or alive, another user's
+            pass
+        return False
 
     def has(self, piece: tuple) -> bool:
         """Whether ``piece`` is saved, to load at once."""
@@ -91,11 +107,14 @@ class SharedExecutables:
 
     def load(self, piece: tuple, wait_s: float = WAIT_S):
         """``(compiled, seconds)`` once ``piece`` is saved, or ``None`` if the process that
-        claimed it gave up or ``wait_s`` passed first."""
+        claimed it gave up or ended, or ``wait_s`` passed first."""
         path, deadline = self._path(piece, ".exe"), time.monotonic() + wait_s
+        polls = 0
         while not path.exists():
-            if self._path(piece, ".failed").exists() or time.monotonic() > deadline:
+            if (self._path(piece, ".failed").exists() or time.monotonic() > deadline
+                    or polls % ABANDONED_EVERY == 0 and self._abandoned(piece)):
                 return None
+            polls += 1
             time.sleep(POLL_S)
         serialized, seconds = pickle.loads(path.read_bytes())
         return serialize_executable.deserialize_and_load(*serialized), seconds
