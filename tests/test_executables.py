@@ -1,6 +1,9 @@
 """Compiled pieces shared between processes: one process claims a piece, the others wait
 for it and load it, or compile it themselves if the claimer gave up."""
 
+import os
+import subprocess
+import sys
 import threading
 import time
 
@@ -36,6 +39,20 @@ def test_a_piece_whose_claimer_gave_up_or_never_came_is_not_waited_for(tmp_path)
     assert shared.load(("begin", 0)) is None
     assert shared.claim(("result", 0))
     assert shared.load(("result", 0), wait_s=0.05) is None
+    assert time.monotonic() - started < 5
+
+
+def test_a_piece_whose_claimer_ended_is_not_waited_for(tmp_path):
+    """A process killed while compiling a piece it claimed (a Ray task, run again) leaves
+    a claim naming it: the others compile the piece rather than wait."""
+    ended = subprocess.run([sys.executable, "-c", "import os; print(os.getpid())"],
+                           capture_output=True, text=True, check=True)
+    shared = executables.SharedExecutables(tmp_path)
+    assert shared.claim(("segment", 0))
+    assert (tmp_path / "segment-0.claim").read_text() == str(os.getpid())
+    (tmp_path / "segment-0.claim").write_text(ended.stdout.strip())
+    started = time.monotonic()
+    assert shared.load(("segment", 0), wait_s=60) is None
     assert time.monotonic() - started < 5
 
 
