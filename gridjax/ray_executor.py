@@ -4,9 +4,10 @@
 Each chunk is one task, its jobs in and its steps out; the driver writes the results
 directory as it does for local workers, so resuming and a chunk run again work the same
 whichever executor ran what. A Ray worker process is set up as a local worker is (its XLA
-flags, the driver's JAX settings, one core: :func:`_call`) and keeps what it compiles for
-the chunks it runs after. Ray is imported only when an executor is made: the library runs
-without it (``pip install 'gridjax[ray]'``).
+flags, the driver's JAX settings, one core: :func:`_call`), keeps what it compiles for
+the chunks it runs after and shares it with the executor's other workers on its node
+(:class:`gridjax.pool.executables.SharedExecutables`). Ray is imported only when an
+executor is made: the library runs without it (``pip install 'gridjax[ray]'``).
 """
 
 from __future__ import annotations
