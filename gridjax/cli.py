@@ -101,6 +101,20 @@ def _keep_compiled(cache_dir=None) -> None:
         jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.2)
 
 
+def _executor_arguments(parser) -> None:
+    """Where a command's sweep chunks run: ``--executor``, ``--address``, ``--cache-dir``."""
+    parser.add_argument("--executor", choices=("local", "ray"), default="local",
+                        help="where chunks run: local worker processes (default) or the "
+                             "tasks of a Ray cluster (pip install 'gridjax[ray]')")
+    parser.add_argument("--address", help="with --executor ray: the cluster's head, "
+                                          "host:port (default: RAY_ADDRESS, a cluster `ray "
+                                          "start` made on this machine, else a new local one)")
+    parser.add_argument("--cache-dir", help="JAX's compilation cache, for this process and "
+                                            "its workers (a directory every node shares, on "
+                                            "a cluster; default $GRIDJAX_CACHE or "
+                                            "~/.cache/gridjax/xla)")
+
+
 def _executor(args):
     """Where the chunks run: ``None`` (local workers) or a Ray executor."""
     if args.executor == "local":
@@ -144,7 +158,7 @@ def _sweep(args) -> int:
 def _reproduce(args) -> int:
     from gridjax.thesis import report, reproduce
 
-    _keep_compiled()
+    _keep_compiled(args.cache_dir)
     configs, transfer = reproduce.select(reproduce.thesis_configs(args.sweeps), args.only)
     shown: list[_Progress] = []
 
@@ -159,7 +173,8 @@ def _reproduce(args) -> int:
 
     try:
         reproduce.run(configs, args.out, trials=args.trials, transfer=transfer,
-                      on_start=start, lanes=args.lanes, workers=args.workers)
+                      on_start=start, lanes=args.lanes, workers=args.workers,
+                      executor=_executor(args))
     finally:
         for progress in shown:
             progress.close()
@@ -298,16 +313,7 @@ def build_parser() -> argparse.ArgumentParser:
     run.add_argument("--lanes", type=int, default=128, help="lanes per batch (default 128)")
     run.add_argument("--workers", type=int, help="worker processes, one core each (default: "
                                                  "one per core; 0: run in this process)")
-    run.add_argument("--executor", choices=("local", "ray"), default="local",
-                     help="where chunks run: local worker processes (default) or the tasks "
-                          "of a Ray cluster (pip install 'gridjax[ray]')")
-    run.add_argument("--address", help="with --executor ray: the cluster's head, host:port "
-                                       "(default: RAY_ADDRESS, a cluster `ray start` made on "
-                                       "this machine, else a new local one)")
-    run.add_argument("--cache-dir", help="JAX's compilation cache, for this process and its "
-                                         "workers (a directory every node shares, on a "
-                                         "cluster; default $GRIDJAX_CACHE or "
-                                         "~/.cache/gridjax/xla)")
+    _executor_arguments(run)
     check = commands.add_parser("validate", help="check a sweep config without running it",
                                 description="Check a sweep config: keys, types, ranges.")
     check.add_argument("config")
@@ -349,6 +355,7 @@ def build_parser() -> argparse.ArgumentParser:
     again.add_argument("--lanes", type=int, default=128, help="lanes per batch (default 128)")
     again.add_argument("--workers", type=int, help="worker processes, one core each (default: "
                                                    "one per core; 0: run in this process)")
+    _executor_arguments(again)
     again.add_argument("--quiet", action="store_true", help="no progress output")
     again.set_defaults(run=_reproduce)
     write = commands.add_parser(

@@ -106,6 +106,12 @@ def main(out: Path) -> None:
         done = subprocess.run(command(SMALL, "command"), capture_output=True, text=True,
                               timeout=300)
         outcomes["command"] = [done.returncode, done.stderr[-2000:]]
+        done = subprocess.run([
+            sys.executable, "-m", "gridjax.cli", "reproduce", "--only", "table_6_2",
+            "--trials", "1", "--lanes", "4", "--quiet", "--executor", "ray", "--address",
+            address, "--out", str(out / "reproduce"), "--report", str(out / "R.md")],
+            capture_output=True, text=True, timeout=300, cwd=QUICK.parents[1])
+        outcomes["reproduce"] = [done.returncode, done.stderr[-2000:]]
         outcomes["driver_killed"] = _driver_killed(command(LONGER, "driver-killed"),
                                                    out / "driver-killed" / "chunks")
 

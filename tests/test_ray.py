@@ -126,6 +126,14 @@ def test_the_command_runs_on_a_cluster_at_an_address(scenarios):
                                   results.load(out / "small").steps)
 
 
+def test_the_reproduction_runs_on_a_cluster(scenarios):
+    outcomes, out = scenarios
+    code, stderr = outcomes["reproduce"]
+    assert code == 0, stderr
+    assert results.load(out / "reproduce" / "table_6_2").steps.shape[1] == 1
+    assert "## Table 6.2" in (out / "R.md").read_text()
+
+
 def test_bad_input_is_one_clear_error_before_any_work(scenarios):
     outcomes, _ = scenarios
     assert outcomes["unreachable"].startswith(

@@ -57,22 +57,24 @@ def finished(cfg: config.Config, out: Path) -> bool:
 
 def run(configs: list[config.Config], out=report.RESULTS_DIR, *, trials: int | None = None,
         transfer: bool = True, on_start: Callable | None = None,
-        lanes: int = sweep.DEFAULT_LANES, workers: int | None = None) -> list[Path]:
+        lanes: int = sweep.DEFAULT_LANES, workers: int | None = None,
+        executor=None) -> list[Path]:
     """Run each config into ``out/<name>`` (``trials`` per point if given), skipping the
-    finished, on one set of :class:`sweep.Workers` (``workers`` of them) so each program
-    compiles once, then §5.3's experiment if ``transfer``
+    finished, on one set of :class:`sweep.Workers` (``workers`` of them), or on ``executor``
+    (a :class:`gridjax.ray_executor.RayExecutor`, closed at the end), so each program
+    compiles once; then §5.3's experiment if ``transfer``, in this process
     (:func:`gridjax.thesis.transfer.run_default` into ``out/transfer``). ``on_start(name)`` is
     called before each run and may return the run's ``on_progress`` (see
     :func:`gridjax.sweep.run`). Returns the directories run or kept."""
     out = Path(out)
     done = []
-    with sweep.Workers(workers) as shared:
+    with executor if executor is not None else sweep.Workers(workers) as shared:
         for cfg in configs:
             cfg = cfg.replace(trials=trials)
             directory = out / cfg.name
             if not finished(cfg, directory):
                 progress = on_start(cfg.name) if on_start else None
-                sweep.run(cfg, directory, on_progress=progress, lanes=lanes, workers=shared)
+                sweep.run(cfg, directory, on_progress=progress, lanes=lanes, executor=shared)
             done.append(directory)
     if transfer:
         if on_start:
