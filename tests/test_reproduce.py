@@ -3,6 +3,7 @@ sizes, ``gridjax reproduce`` keeps finished results, and the report has every se
 "not run" for what is missing and calls the transfer experiment where there is one."""
 
 import copy
+import json
 from pathlib import Path
 
 import pytest
@@ -161,3 +162,13 @@ def test_the_report_shows_the_hierarchical_study_where_it_was_run(tmp_path):
     section = text.split("## The hierarchical agent the thesis reports (§4.3–§6.3)")[1]
     assert "| 0 | `described` |" in section and "| confirm | `reported` |" in section
     assert section.index("### One factor at a time") < section.index("### The nearest")
+
+
+def test_the_report_sets_an_earlier_runs_verdicts_beside_its_own(tmp_path):
+    claim = published.CLAIMS[0]
+    (tmp_path / report.EARLIER_VERDICTS).write_text(json.dumps({
+        "trials": 20, "source": "an earlier report", "claims": [
+            {"result": claim.result, "claim": claim.summary, "verdict": "reproduced"}]}))
+    text = report.render(tmp_path)
+    assert "### The verdicts of the run at 20 trials per point" in text
+    assert f"| {claim.result} | {claim.summary} | reproduced | not run | **yes** |" in text

@@ -20,11 +20,14 @@ from pathlib import Path
 from gridjax import results
 from gridjax.thesis import claims, figures, published, transfer_report
 
-__all__ = ["DIFFERENCES", "OUTPUT", "render", "RESULTS_DIR", "SECTIONS",
+__all__ = ["DIFFERENCES", "EARLIER_VERDICTS", "OUTPUT", "render", "RESULTS_DIR", "SECTIONS",
            "UNBOUNDED_BELOW", "write"]
 
 RESULTS_DIR = Path("reproduction") / "results"
 OUTPUT = Path("REPRODUCTION.md")
+EARLIER_VERDICTS = "earlier_verdicts.json"
+"""A file of the results root recording the verdicts of an earlier run (its trial count,
+where they come from, and each claim's verdict), shown beside today's."""
 
 SECTIONS = {
     "Table 6.1": ("table_6_1", ("qlambda",)),
@@ -91,7 +94,8 @@ def render(results_dir=RESULTS_DIR, link_from=Path(".")) -> str:
     outcomes = {result: [claims.check(c, loaded[SECTIONS[result][0]])
                          for c in published.CLAIMS if c.result == result] for result in SECTIONS}
     link = lambda path: Path(os.path.relpath(path, link_from)).as_posix()
-    parts = [_head(results_dir, link), _summary(outcomes), _rules()]
+    parts = [_head(results_dir, link), _summary(outcomes), _changes(results_dir, outcomes),
+             _rules()]
     for result, (name, kinds) in SECTIONS.items():
         parts.append(f"## {result}")
         if loaded[name] is None:
@@ -151,6 +155,27 @@ def _summary(outcomes: dict) -> str:
     return "\n".join(lines)
 
 
+def _changes(results_dir: Path, outcomes: dict) -> str:
+    """Each claim's verdict beside the one an earlier run gave it, where
+    ``earlier_verdicts.json`` in ``results_dir`` records them."""
+    path = results_dir / EARLIER_VERDICTS
+    if not path.exists():
+        return ""
+    earlier = json.loads(path.read_text())
+    now = {(o.claim.result, o.claim.summary): _verdict(o).replace("**", "")
+           for found in outcomes.values() for o in found}
+    lines = [f"### The verdicts of the run at {earlier['trials']} trials per point", "",
+             f"As {earlier['source']} gave them, beside this report's; the reported "
+             "hierarchical agent has joined the hierarchical claims since.", "",
+             f"| result | claim | n = {earlier['trials']} | now | changed |",
+             "| --- | --- | --- | --- | --- |"]
+    for row in earlier["claims"]:
+        current = now.get((row["result"], row["claim"]), "—")
+        lines.append(f"| {row['result']} | {row['claim']} | {row['verdict']} | {current} | "
+                     f"{'**yes**' if current != row['verdict'] else 'no'} |")
+    return "\n".join(lines)
+
+
 def _verdict(outcome: claims.Outcome) -> str:
     return f"**{outcome.verdict}**" + (f" ({outcome.note})" if outcome.note else "")
 
@@ -158,7 +183,8 @@ def _verdict(outcome: claims.Outcome) -> str:
 def _rules() -> str:
     lines = ["## How a verdict is decided", "",
              "A claim is measured for every agent of its kind in the result's directory "
-             "(against the baseline of the same variant), with a 95 % percentile bootstrap "
+             "(against the baseline of the same variant; the reported HQ against the described "
+             "Q(λ)), with a 95 % percentile bootstrap "
              f"interval ({claims.RESAMPLES} resamples of the trials, paired by trial "
              "index: with maps = \"per_trial\" trial i of every agent at one setting starts "
              "on the same map). Time to completion is a "
