@@ -7,11 +7,16 @@ slowest trial).
     python benchmarks/throughput.py --scale 0.1           # a tenth of the trials
     python benchmarks/throughput.py --workload W1 --json OUT.json
     python benchmarks/throughput.py --workload W1 --rounding listing   # products rounded
+    python benchmarks/throughput.py --workload ENV        # the environment alone
+    python benchmarks/throughput.py --yardstick ../shared/yardstick/qlam.c \
+        --only W1 W2 W3 ENV --scale-of W3=0.2             # ratios to the C loop
 
 Each workload runs in a fresh process (so its peak memory is its own) as a sweep through
 :func:`gridjax.sweep.run`, and reports useful agent-steps/s (steps the agents took / run
 seconds, compile seconds apart), lane utilisation (useful lane-steps / lane-steps computed)
-and peak resident memory.
+and peak resident memory. ``ENV`` is the environment alone (:mod:`environment`). With
+``--yardstick``, the C loop of :mod:`yardstick` runs before and after the workloads and every
+rate is also given as a ratio to it (``yardstick_ratio``).
 """
 
 from __future__ import annotations
@@ -27,6 +32,8 @@ import time
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT / "benchmarks"))
+WORKLOADS = ("W1", "W2", "W3", "W4", "W5", "reference", "lock-step", "ENV")
 QL = {"name": "qlambda", "variant": "thesis"}
 
 
@@ -175,10 +182,15 @@ def _in_subprocess(args: list[str]) -> dict:
 
 def main(argv=None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    parser.add_argument("--workload", choices=["W1", "W2", "W3", "W4", "W5", "reference",
-                                               "lock-step"])
+    parser.add_argument("--workload", choices=WORKLOADS, help="run this one alone")
+    parser.add_argument("--only", nargs="+", choices=WORKLOADS, default=WORKLOADS[:-1],
+                        help="the workloads of a whole run (default: all but ENV)")
     parser.add_argument("--scale", type=float, default=1.0,
                         help="multiply every trial count by this (default 1)")
+    parser.add_argument("--scale-of", action="append", default=[], metavar="NAME=FACTOR",
+                        help="one workload's own scale in a whole run (repeatable)")
+    parser.add_argument("--yardstick", metavar="PATH", help="qlam.c: run it before and "
+                        "after the workloads and give every rate as a ratio to it")
     parser.add_argument("--workers", type=int, help="sweep worker processes (default: one "
                                                     "per core)")
     parser.add_argument("--rounding", choices=["auto", "listing", "fused"],
@@ -186,7 +198,11 @@ def main(argv=None) -> int:
     parser.add_argument("--json", help="write the figures as JSON to this file")
     args = parser.parse_args(argv)
     if args.workload:
-        if args.workload == "reference":
+        if args.workload == "ENV":
+            import environment
+
+            figures = environment.run()
+        elif args.workload == "reference":
             figures = run_reference(max(2, round(10 * args.scale)))
         elif args.workload == "lock-step":
             figures = run_lockstep(max(2, round(1000 * args.scale)))
@@ -199,13 +215,22 @@ def main(argv=None) -> int:
         print(json.dumps(figures))
         return 0
     import jax
+    import yardstick
 
+    scales = {name: float(factor) for name, factor in
+              (item.split("=", 1) for item in args.scale_of)}
     extra = [] if args.workers is None else ["--workers", str(args.workers)]
-    rows = [_in_subprocess(["--workload", w, "--scale", str(args.scale)] + extra)
-            for w in ("W1", "W2", "W3", "W4", "W5", "reference", "lock-step")]
+    before = yardstick.measure(args.yardstick) if args.yardstick else None
+    rows = [_in_subprocess(["--workload", w, "--scale", str(scales.get(w, args.scale))]
+                           + extra) for w in args.only]
     report = {"machine": f"{platform.machine()}, {platform.processor() or 'cpu'}",
               "python": platform.python_version(), "jax": jax.__version__,
-              "date": time.strftime("%Y-%m-%d"), "scale": args.scale, "rows": rows}
+              "date": time.strftime("%Y-%m-%d %H:%M"), "scale": args.scale,
+              "scale_of": scales, "rows": rows}
+    if args.yardstick:
+        after = yardstick.measure(args.yardstick)
+        report["yardstick"] = {"before": before, "after": after,
+                               "steps_per_s": yardstick.ratios(rows, before, after)}
     text = json.dumps(report, indent=2) + "\n"
     if args.json:
         Path(args.json).write_text(text)
