@@ -60,8 +60,9 @@ def run_pool(jobs: Jobs, agent: Agent, n_episodes: int, height: int, width: int,
     (``dynamic``, ``generator``, ``max_attempts``, ``lanes``, ``narrowest``,
     ``keep_final``); rows of ``jobs`` beyond ``n_jobs`` are padding. ``report``: progress
     goes to the :class:`reporting` sinks (the pool then runs from the host in segments, so
-    not inside another function's ``jit``). Not reported nor traced, it runs on every
-    local device where there are several (:func:`devices.run_on_devices`)."""
+    not inside another function's ``jit``). Not traced, it runs on every local device
+    where there are several (:func:`devices.run_on_devices`, or
+    :class:`devices.SegmentedOnDevices` when reported)."""
     n_rows = jobs.key.shape[0]
     check_range("n_jobs", n_jobs, 0, n_rows, integer=True)  # a row each
     n_jobs = jnp.asarray(n_rows if n_jobs is None else n_jobs, jnp.int32)
@@ -72,7 +73,7 @@ def run_pool(jobs: Jobs, agent: Agent, n_episodes: int, height: int, width: int,
                              "use report=False")
         return program.run_nested(jobs, n_jobs, **static)
     if report:
-        return Segmented(static)(jobs, n_jobs)
+        return _segmented(static, None, None, n_rows, options)(jobs, n_jobs)
     local = jax.local_devices()
     if len(local) > 1:
         return devices.run_on_devices(jobs, int(n_jobs), static,
@@ -81,18 +82,30 @@ def run_pool(jobs: Jobs, agent: Agent, n_episodes: int, height: int, width: int,
     return program.run_jit(jobs, n_jobs, **static)
 
 
+def _segmented(static: dict, jobs, shared, n_rows: int, options: dict) -> Segmented:
+    """A pool run from the host in segments, on every local device where there are
+    several (:class:`devices.SegmentedOnDevices`)."""
+    count = jax.local_device_count()
+    if count == 1:
+        return Segmented(static, jobs, shared)
+    return devices.SegmentedOnDevices(
+        devices.local_static(static, options.get("lanes", DEFAULT_LANES),
+                             options.get("narrowest"), n_rows, count), jobs, shared)
+
+
 def compile_pool(jobs: Jobs, agent: Agent, n_episodes: int, height: int, width: int, *,
                  report: bool = False, shared: executables.SharedExecutables | None = None,
                  **options):
     """:func:`run_pool` compiled ahead of time for jobs shaped like ``jobs``: returns
     ``(run, seconds)``, ``run(jobs, n_jobs)`` giving a :class:`PoolResult`. A reported
     pool is compiled in pieces, its narrower batches when a run first reaches them
-    (``run.compile_s`` counts all; see :class:`Segmented`), shared with other processes
-    through ``shared`` (for one program, these options and jobs of these shapes)."""
+    (``run.compile_s`` counts all; see :class:`Segmented`, on every local device where
+    there are several), shared with other processes through ``shared`` (for one program,
+    these options and jobs of these shapes)."""
     start = time.perf_counter()
     static = _static(agent, n_episodes, height, width, jobs.key.shape[0], **options)
     if report:
-        run = Segmented(static, jobs, shared)
+        run = _segmented(static, jobs, shared, jobs.key.shape[0], options)
     else:
         compiled = program.run_jit.lower(jobs, jnp.int32(0), **static).compile()
         run = lambda jobs, n_jobs: compiled(jobs, jnp.asarray(n_jobs, jnp.int32))

@@ -2,24 +2,27 @@
 own on its share of the jobs, all in one compiled program (``shard_map`` over a ``Mesh`` of
 the devices, the job axis sharded, nothing exchanged between devices), so a host with
 several GPUs, or N CPU host devices (``--xla_force_host_platform_device_count``), runs
-them side by side. A trial's result depends only on its job, so the steps are those of
-one device running them all.
+them side by side: a pool run as one program (:func:`run_on_devices`) or from the host in
+segments (:class:`SegmentedOnDevices`, a sweep's chunks). A trial's result depends only on
+its job, so the steps are those of one device running them all.
 """
 
 from __future__ import annotations
 
 import functools
+import time
 
 import jax
 import jax.numpy as jnp
 import numpy as np
 from jax.sharding import Mesh, NamedSharding, PartitionSpec
 
-from gridjax.pool import planning, program
-from gridjax.pool.compiler import COMPILER_OPTIONS
+from gridjax.pool import planning, program, runner
+from gridjax.pool.compiler import COMPILER_OPTIONS, ONCE_OPTIONS
 from gridjax.pool.program import Jobs, PoolResult
+from gridjax.validation import check_range
 
-__all__ = ["AXIS", "run_on_devices", "shares"]
+__all__ = ["AXIS", "SegmentedOnDevices", "local_static", "run_on_devices", "shares"]
 
 AXIS = "devices"
 
@@ -34,6 +37,28 @@ def shares(priority, n_jobs: int, n_rows: int, devices: int) -> np.ndarray:
         mine = order[device::devices]
         rows[device, :mine.size] = mine
     return rows
+
+
+def local_static(static: dict, lanes: int, narrowest: int | None, n_rows: int,
+                 devices: int) -> dict:
+    """A pool's options ``static`` for one of ``devices`` devices: its share of the
+    ``lanes`` and of the ``n_rows`` rows (see :func:`shares`)."""
+    return dict(static, widths=planning.lane_widths(
+        max(1, -(-lanes // devices)), max(1, -(-n_rows // devices)), narrowest))
+
+
+def _gathered(result: PoolResult, rows: np.ndarray, n_rows: int, n_jobs: int) -> PoolResult:
+    """The devices' results (their rows flattened, device after device) back at the
+    ``n_rows`` rows of the jobs (``rows``: :func:`shares`); rows beyond ``n_jobs`` get no
+    steps."""
+    place = np.zeros(n_rows, np.int64)  # each row's place (a row not run: the first)
+    flat = rows.reshape(-1)
+    place[flat[flat >= 0]] = np.flatnonzero(flat >= 0)
+    back = lambda tree: jax.tree_util.tree_map(lambda x: x[place], tree)
+    run = jnp.arange(n_rows) < n_jobs
+    return PoolResult(jnp.where(run[:, None], result.steps[place], 0), back(result.agent),
+                      back(result.env), result.useful_steps.sum(dtype=jnp.uint32),
+                      result.lane_steps.sum())
 
 
 @functools.partial(jax.jit, static_argnames=program._STATIC + ("mesh",),
@@ -55,22 +80,206 @@ def run_on_devices(jobs: Jobs, n_jobs: int, static: dict, lanes: int,
     of the jobs (:func:`shares`) and of the lanes; rows beyond ``n_jobs`` get no steps."""
     n_rows, count = jobs.key.shape[0], len(devices)
     rows = shares(jobs.priority, n_jobs, n_rows, count)
-    per_device = rows.shape[1]
     mesh = Mesh(np.array(devices), (AXIS,))
     spread = jax.tree_util.tree_map(
         lambda x: jax.device_put(x[np.maximum(rows, 0).reshape(-1)],
                                  NamedSharding(mesh, PartitionSpec(AXIS))), jobs)
     n_local = jax.device_put((rows >= 0).sum(axis=1).astype(np.int32),
                              NamedSharding(mesh, PartitionSpec(AXIS)))
-    local_static = dict(static, widths=planning.lane_widths(max(1, -(-lanes // count)),
-                                                            per_device, narrowest))
-    result = _run_sharded(spread, n_local, mesh, **local_static)
-    # each row's place in the devices' results (a row not run: the first place)
-    place = np.zeros(n_rows, np.int64)
-    flat = rows.reshape(-1)
-    place[flat[flat >= 0]] = np.flatnonzero(flat >= 0)
-    back = lambda tree: jax.tree_util.tree_map(lambda x: x[place], tree)
-    run = jnp.arange(n_rows) < n_jobs
-    return PoolResult(jnp.where(run[:, None], result.steps[place], 0), back(result.agent),
-                      back(result.env), result.useful_steps.sum(dtype=jnp.uint32),
-                      result.lane_steps.sum())
+    result = _run_sharded(spread, n_local, mesh,
+                          **local_static(static, lanes, narrowest, n_rows, count))
+    return _gathered(result, rows, n_rows, n_jobs)
+
+
+def _each_device(piece, options: dict, donate: tuple = ()):
+    """``piece`` (one of :data:`program.PIECES`' functions) for every device at once: its
+    every argument and result with a leading device axis, each device's slice its own."""
+    def on_devices(*args, mesh: Mesh, **static):
+        def local(*args):
+            alone = jax.tree_util.tree_map(lambda x: x[0], args)
+            return jax.tree_util.tree_map(lambda x: x[None], piece(*alone, **static))
+
+        return jax.shard_map(local, mesh=mesh, in_specs=PartitionSpec(AXIS),
+                             out_specs=PartitionSpec(AXIS), check_vma=False)(*args)
+
+    statics = program._STATIC + ("mesh",) + (("index",) if piece is program._segment else ())
+    return jax.jit(on_devices, static_argnames=statics, donate_argnums=donate,
+                   compiler_options=options)
+
+
+_PIECES = (_each_device(program._begin, ONCE_OPTIONS),
+           _each_device(program._segment, COMPILER_OPTIONS, donate=(0,)),
+           _each_device(program._hand_out, ONCE_OPTIONS, donate=(0,)),
+           _each_device(program._result, ONCE_OPTIONS))
+""":data:`program.PIECES` for every device at once (:class:`SegmentedOnDevices`)."""
+
+
+def _device(tree, device: int):
+    """A device's slice of ``tree`` (leaves with a leading device axis), on the host."""
+    return jax.tree_util.tree_map(lambda x: runner._rows_on_host(x, device), tree)
+
+
+def _stacked(trees: list):
+    """Trees of like leaves, one a device, stacked on a leading device axis on the host."""
+    def stack(*leaves):
+        if jax.dtypes.issubdtype(leaves[0].dtype, jax.dtypes.prng_key):
+            return jax.random.wrap_key_data(np.stack([np.asarray(jax.random.key_data(x))
+                                                      for x in leaves]),
+                                            impl=jax.random.key_impl(leaves[0]))
+        return np.stack([np.asarray(x) for x in leaves])
+
+    return jax.tree_util.tree_map(stack, *trees)
+
+
+class SegmentedOnDevices(runner.Segmented):
+    """:class:`~gridjax.pool.runner.Segmented` on every device of ``devices`` (all local
+    ones by default): each device a pool of its own, its share of the jobs
+    (:func:`shares`) on its share of the lanes (``static`` as :func:`local_static` makes
+    it), and every piece one program for all devices (a leading device axis on the pool,
+    the jobs and the counts, sharded over a ``Mesh``; nothing exchanged). The host runs
+    the devices' pools in step, each piece for all at once, each device's loop stopping
+    where its own pool should: it hands out jobs wherever lanes are free, and narrows all
+    the devices' batches to one width, the widest that any device with busy lanes plans
+    (:func:`planning.plan`), each device holding its own lanes on the host."""
+
+    def __init__(self, static: dict, jobs: Jobs = None, shared=None, devices=None):
+        devices = list(jax.local_devices() if devices is None else devices)
+        self.lead, self.mesh = (len(devices),), Mesh(np.array(devices), (AXIS,))
+        super().__init__(dict(static, mesh=self.mesh), None, shared, _PIECES)
+        if jobs is not None:
+            self._compile(self._split(jobs, jobs.key.shape[0])[1])
+
+    def _split(self, jobs: Jobs, n_jobs: int) -> tuple:
+        """``jobs``' rows each device takes (:func:`shares`), its jobs and their count."""
+        rows = shares(jobs.priority, n_jobs, jobs.key.shape[0], self.lead[0])
+        mine = jax.tree_util.tree_map(
+            lambda x: runner._rows_on_host(x, np.maximum(rows, 0)), jobs)
+        return rows, mine, (rows >= 0).sum(axis=1).astype(np.int32)
+
+    def _begun(self, jobs: Jobs, n_jobs: np.ndarray):
+        """Each device's pool begun on its first jobs, by hand-outs to lanes all free (see
+        :meth:`Segmented._begun`), or by the start where no device hands out jobs."""
+        if not self._hands_out:
+            return self.begin(jobs, jnp.asarray(n_jobs))
+        shapes, _ = self._lowering
+        count, width = self.lead[0], self.widths[0]
+        first = lambda tree: jax.tree_util.tree_map(
+            lambda x: runner._rows_on_host(x, (slice(None), np.zeros(width, int))), tree)
+        pool = jax.tree_util.tree_map(runner._zeros_on_host, shapes._replace(
+            lanes=shapes.lanes._replace(agent_params=None, env_params=None)))
+        n_rows = jobs.key.shape[1]
+        priority = [None if jobs.priority is None else np.asarray(jobs.priority)[d]
+                    for d in range(count)]
+        pool = pool._replace(
+            lanes=pool.lanes._replace(
+                episode=np.full((count, width), self.n_episodes, np.int32),
+                agent_params=first(jobs.agent_params), env_params=first(jobs.env_params)),
+            job=np.full((count, width), -1, np.int32),
+            order=np.stack([program.job_order(priority[d], n_jobs[d], n_rows, xp=np)
+                            for d in range(count)]))
+        for _ in range(-(-min(int(n_jobs.max()), width) // program.hand_out_slots(width))):
+            pool = self.hand_out(pool, jobs, jnp.asarray(n_jobs))
+        return pool
+
+    def _narrowed(self, pool, held: list, index: int, plans: list):
+        """Every device's pool at ``widths[index]`` where a device with busy lanes holds
+        its lanes there, and the next width each stops at; else ``None``."""
+        busy = np.asarray(pool.job) >= 0
+        new, choices = index, []
+        for device, (remaining, plan) in enumerate(plans):
+            if not busy[device].any():
+                continue
+            episode = np.asarray(pool.lanes.episode)[device][busy[device]]
+            settled = (episode >= planning.SETTLED_EPISODES).all()
+            holding = [width for width in plan
+                       if busy[device].sum() <= width or planning.holds(remaining, width)
+                       and (settled or self._loadable(("segment", self.widths.index(width))))]
+            choices.append(self.widths.index(holding[-1]) if holding else index)
+        new = min(choices, default=index)
+        if new > index:
+            pools = []
+            for device, (remaining, _) in enumerate(plans):
+                narrowed, held[device] = runner._narrow_on_host(
+                    _device(pool, device), self.widths[new], self.n_episodes, remaining)
+                pools.append(narrowed)
+            pool = _stacked(pools)
+        narrower = np.zeros(self.lead, np.int32)
+        for device, (_, plan) in enumerate(plans):
+            n_busy = min(int(busy[device].sum()), self.widths[new])
+            if n_busy:
+                nxt = next((width for width in plan if width < self.widths[new]), 0)
+                narrower[device] = max(nxt, min(nxt + nxt // planning.HELD_SHARE, n_busy - 1))
+        return pool, new, narrower
+
+    def __call__(self, jobs: Jobs, n_jobs) -> PoolResult:
+        check_range("n_jobs", n_jobs, 0, jobs.key.shape[0], integer=True)
+        n_rows = jobs.key.shape[0]
+        rows, jobs, n_local = self._split(jobs, int(n_jobs))
+        if self._lowering is None:
+            self._compile(jobs)
+        jobs = jax.device_put(jobs, NamedSharding(self.mesh, PartitionSpec(AXIS)))
+        count, counts = self.lead[0], jnp.asarray(n_local)
+        pool = self._begun(jobs, n_local)
+        lane_steps, index, lane_step_s, reported = np.zeros(count, np.float32), 0, 0.0, 0
+        held = [None] * count
+        wait_for = (n_local > self.widths[0]).astype(np.int32)  # jobs left
+        narrower = np.full(count, (self.widths + (0,))[1], np.int32)
+        while True:
+            segment, clock = self._piece("segment", index), np.asarray(pool.clock)
+            started = time.perf_counter()
+            pool, done, busy = segment(pool, jobs, counts, jnp.asarray(narrower),
+                                       jnp.asarray(wait_for))
+            ran = np.asarray(pool.clock) - clock
+            lane_steps += ran * self.widths[index]
+            if ran.any():
+                lane_step_s = (time.perf_counter() - started) / (ran.max() * self.widths[index])
+            busy, ended = np.asarray(busy), np.asarray(done)
+            done = int(ended.sum()) - sum(h.job.size for h in held if h is not None)
+            steps_between_reports = program.REPORT_EVERY * program.STEPS_PER_ITERATION
+            if not busy.any() or (clock + ran).max() - reported >= steps_between_reports:
+                runner._report(done, np.asarray(pool.useful_steps).sum())
+                reported = (clock + ran).max()
+            if not busy.any() and all(h is None for h in held):
+                result = self._piece("result", index)(pool, jnp.asarray(lane_steps))
+                flat = lambda x: x.reshape((-1,) + x.shape[2:])
+                return _gathered(result._replace(
+                    steps=flat(result.steps), agent=jax.tree_util.tree_map(flat, result.agent),
+                    env=jax.tree_util.tree_map(flat, result.env)), rows, n_rows, int(n_jobs))
+            left = n_local - np.asarray(pool.next_job)
+            if left.any():
+                if not busy[left > 0].all():
+                    pool = self.hand_out(pool, jobs, counts)
+                    left = n_local - np.asarray(pool.next_job)
+                slots = program.hand_out_slots(self.widths[0])
+                wait_for = np.array([n and min(n, planning.hand_out_at(
+                    int(e), int(c), lane_step_s, slots))
+                    for n, e, c in zip(left, ended, np.asarray(pool.clock))], np.int32)
+                continue
+            wait_for = np.zeros(count, np.int32)
+            if any(h is not None for h in held):
+                pools = []
+                for device in range(count):
+                    mine = _device(pool, device)
+                    if held[device] is not None:
+                        mine, held[device] = runner._resume_on_host(mine, held[device])
+                    pools.append(mine)
+                pool = _stacked(pools)
+                wait_for = np.array([h is not None for h in held], np.int32)
+                if wait_for.any():
+                    continue
+                busy = np.asarray(pool.job) >= 0
+            if not lane_step_s:  # pools begun on their jobs, at most narrower busy: time one
+                narrower = np.zeros(count, np.int32)
+                continue
+            candidates = range(index + 1, len(self.widths))
+            compile_s = tuple(0.0 if self._loadable(("segment", i)) else self._narrow_compile_s
+                              for i in candidates)
+            plans = []
+            for device in range(count):
+                remaining = planning.remaining_steps(_device(pool.lanes, device), busy[device],
+                                                     self.n_episodes)
+                plans.append((remaining, planning.plan(
+                    remaining, self.widths[index], tuple(self.widths[i] for i in candidates),
+                    lane_step_s, compile_s)))
+            pool, index, narrower = self._narrowed(pool, held, index, plans)
+            wait_for = np.array([h is not None for h in held], np.int32)

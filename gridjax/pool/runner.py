@@ -135,11 +135,15 @@ class Segmented:
     (:class:`executables.SharedExecutables`), processes running the same program compile
     each piece once between them."""
 
+    lead: tuple = ()
+    """The axes before a pool's lane axis (and a job's row axis, a count's none): a device
+    axis in :class:`gridjax.pool.devices.SegmentedOnDevices`."""
+
     def __init__(self, static: dict, jobs: Jobs = None,
-                 shared: executables.SharedExecutables | None = None):
+                 shared: executables.SharedExecutables | None = None,
+                 pieces: tuple = program.PIECES):
         self.widths, self.n_episodes = static["widths"], static["n_episodes"]
-        begin, segment, hand_out, result = (functools.partial(f, **static)
-                                             for f in program.PIECES)
+        begin, segment, hand_out, result = (functools.partial(f, **static) for f in pieces)
         self.begin, self.hand_out = begin, hand_out
         self.pieces = {piece: f for i in range(len(self.widths)) for piece, f in (
             (("segment", i), functools.partial(segment, index=i)), (("result", i), result))}
@@ -154,9 +158,9 @@ class Segmented:
         another process has claimed, this one compiles none, and waits for them only once
         it has compiled those it claimed)."""
         started = time.perf_counter()
-        self._traced_begin = self.begin.func.trace(jobs, jnp.int32(0), **self.begin.keywords)
+        self._traced_begin = self.begin.func.trace(jobs, self._counts(), **self.begin.keywords)
         self._lowering = (self._traced_begin.out_info, jobs)
-        self._hands_out = self.widths[0] < jobs.key.shape[0]
+        self._hands_out = self.widths[0] < jobs.key.shape[len(self.lead)]
         # the widest batch first, each claimed as the last is done: two processes
         # beginning together split the widest batch from the rest
         eager = [("segment", 0), ("hand_out", 0) if self._hands_out else ("begin", 0)]
@@ -209,16 +213,23 @@ class Segmented:
         if name == "begin":
             return self._traced_begin.lower()
         if name == "hand_out":
-            return self.hand_out.func.lower(pool, jobs, jnp.int32(0), **self.hand_out.keywords)
+            return self.hand_out.func.lower(pool, jobs, self._counts(), **self.hand_out.keywords)
         if index:  # as gathered on the host
+            lead = len(self.lead)
             lanes, job = jax.tree_util.tree_map(
-                lambda x: jax.ShapeDtypeStruct((self.widths[index],) + x.shape[1:], x.dtype),
+                lambda x: jax.ShapeDtypeStruct(
+                    self.lead + (self.widths[index],) + x.shape[lead + 1:], x.dtype),
                 (pool.lanes, pool.job))
             pool = pool._replace(lanes=lanes, job=job)
         f = self.pieces[piece]
-        args = ((pool, jobs, jnp.int32(0), jnp.int32(0), jnp.int32(0)) if name == "segment"
-                else (pool, jnp.float32(0)))
+        args = ((pool, jobs, self._counts(), self._counts(), self._counts())
+                if name == "segment" else (pool, self._counts(jnp.float32)))
         return f.func.lower(*args, **f.keywords)
+
+    def _counts(self, dtype=jnp.int32):
+        """A count the pieces take (jobs, lanes, lane-steps), zero, for each of
+        :attr:`lead`."""
+        return jnp.zeros(self.lead, dtype)
 
     def _compiled(self, piece: tuple) -> bool:
         return not isinstance(self.pieces[piece], functools.partial)
