@@ -271,6 +271,8 @@ def init_agent(kind, size, params, params2=None):
 
     'QL': params = (alpha, lam, gamma, epsilon); V and e shaped (H, W, 4).
     'FQ': params = (alpha, lam, gamma, epsilon, mu); also the forgetting trace f (ones).
+          (alpha, lam, gamma, epsilon, mu, rho, theta): gridjax's trace-based rule instead
+          (§7.5), which forgets the pairs whose recency trace (decay rho) is below theta.
     'FB': params = (alpha, lam, gamma, epsilon, F); F and Fe shaped (2**(F*F), 4).
     'HQ': params = high (alpha, lam, gamma, epsilon, R), params2 = low (alpha, lam, gamma,
           epsilon, F); 'high' is a QL agent on (ceil(H/R), ceil(W/R)), 'low' an FB agent.
@@ -298,8 +300,11 @@ def init_agent(kind, size, params, params2=None):
         }
     if kind == "FQ":
         alpha, lam, gamma, epsilon, mu = params[:5]
+        recency = tuple(float(v) for v in params[5:7]) or None  # (rho, theta): §7.5's rule
         return {
             "type": "FQ",
+            "recency": recency,
+            "r": np.zeros((size[0], size[1], 4)),  # recency trace of the trace-based rule
             "size": size,
             "state": (0, 0),
             "old_state": (0, 0),
@@ -422,8 +427,11 @@ def start_trial(agent, env, rand, fb_first_action="listing"):
         p["state"] = env["state"]
         p["old_state"] = env["state"]
         p["action"] = fgreedy(p["V"], p["state"], p["epsilon"], rand)
-        p["V"] = p["V"] * p["f"]  # Forgetting (after the first action was chosen)
-        p["f"] = np.ones(p["V"].shape) * p["mu"]
+        if p["recency"] is None:
+            p["V"] = p["V"] * p["f"]  # Forgetting (after the first action was chosen)
+            p["f"] = np.ones(p["V"].shape) * p["mu"]
+        else:  # gridjax's trace-based rule: forget the pairs of recency below theta
+            p["V"] = np.where(p["r"] < p["recency"][1], p["mu"] * p["V"], p["V"])
     if p["type"] == "FB":
         p["direction"] = -1  # P.Direction = 0
         p["state"] = decode_state(env["state"], env, p)
@@ -522,6 +530,9 @@ def step_agent(agent, new_state, reward, env, rand):
         delta = reward + (p["gamma"] * p["V"][ns[0], ns[1], a_star]) - p["V"][s[0], s[1], a]
         p["e"][s[0], s[1], a] = p["e"][s[0], s[1], a] + 1
         p["f"][s[0], s[1], a] = 1
+        if p["recency"] is not None:  # a replacing trace: decay every pair, then set (s, a)
+            p["r"] = p["recency"][0] * p["r"]
+            p["r"][s[0], s[1], a] = 1
         p["V"] = p["V"] + p["alpha"] * delta * p["e"]
         if a_new == a_star:
             p["e"] = p["gamma"] * p["lambda"] * p["e"]

@@ -1,7 +1,10 @@
 """The thesis's agents, built by name: ``make(name, variant="thesis", **params_and_options)``.
 
 - ``"qlambda"``: Watkins Q(λ) over cells (A.2.10 'QL').
-- ``"forgetting"``: forgetting Q-learning (A.2.10 'FQ'): minimising, with μ.
+- ``"forgetting"``: forgetting Q-learning (A.2.10 'FQ'): minimising, with μ;
+  ``forgetting_rule="trace"`` forgets the pairs whose recency trace (decay
+  ``recency_decay``) is below ``forget_threshold`` instead of those not visited in the last
+  episode (§7.5, :mod:`gridjax.agents.tabular`).
 - ``"penalty_value"``: §4.1's state-value agent (Eqs. 4.1–4.3).
 - ``"feature"``: Q(λ) over the F×F patch around the agent (A.2.10 'FB').
 - ``"hierarchical"``: high-level Q(λ) on the grid reduced by R, low-level feature learner on
@@ -47,6 +50,7 @@ AGENTS = ("qlambda", "forgetting", "penalty_value", "feature", "hierarchical")
 VARIANTS = ("thesis", "described", "reported")
 TERMINATIONS = ("goal_cell", "goal_block")
 TRACES = ("sparse", "exact", "dense")
+FORGETTING_RULES = ("episode", "trace")
 
 QUIRKS = {
     "keep_traces_between_episodes": "traces are never cleared, not even between episodes",
@@ -75,7 +79,8 @@ _AGENT_QUIRKS = {
     "hierarchical": tuple(QUIRKS),
 }
 _Q_DEFAULTS = dict(alpha=0.7, lam=0.5, gamma=0.9, epsilon=0.05)
-_PARAM_DEFAULTS = {"qlambda": _Q_DEFAULTS, "forgetting": dict(_Q_DEFAULTS, mu=0.95),
+_PARAM_DEFAULTS = {"qlambda": _Q_DEFAULTS, "forgetting": dict(
+    _Q_DEFAULTS, mu=0.95, recency_decay=0.99, forget_threshold=0.01),
                    "penalty_value": dict(alpha=0.1, gamma=0.9, mu=1.0),
                    "feature": _Q_DEFAULTS, "hierarchical": {}}
 
@@ -129,8 +134,9 @@ class Agent:
 
         if self.name in ("qlambda", "forgetting"):
             fq = self.name == "forgetting"
-            return CellAgent(height, width, table(height * width, self.capacities[0],
-                                                  minimise=fq, forgetting=fq))
+            return CellAgent(height, width, table(
+                height * width, self.capacities[0], minimise=fq, forgetting=fq,
+                forgetting_rule=o.get("forgetting_rule", "episode")))
         feature_states = 2 ** (o["feature_size"] ** 2)
         if self.name == "hierarchical":
             feature_states = low_states(o["feature_size"], o["low_sees_goal"],
@@ -197,6 +203,8 @@ def make(name: str, variant: str = "thesis", **kwargs) -> Agent:
         options["feature_size"] = 3
     if name == "penalty_value":
         options["init_values"] = "manhattan"
+    if name == "forgetting":
+        options["forgetting_rule"] = "episode"
     if name == "hierarchical":
         options.update({key: values[0] for key, values in HQ_OPTIONS.items()})
     given = {key: kwargs.pop(key) for key in list(kwargs) if key in options}
@@ -265,6 +273,9 @@ def _check_options(options: dict) -> None:
         raise ValueError(f"trace: {options['trace']!r} is not one of {TRACES}")
     if options["rounding"] not in ROUNDINGS:
         raise ValueError(f"rounding: {options['rounding']!r} is not one of {ROUNDINGS}")
+    if "forgetting_rule" in options and options["forgetting_rule"] not in FORGETTING_RULES:
+        raise ValueError(f"forgetting_rule: {options['forgetting_rule']!r} is not one of "
+                         f"{FORGETTING_RULES}")
     if "init_values" in options and options["init_values"] not in INIT_VALUES:
         raise ValueError(f"init_values: {options['init_values']!r} is not one of "
                          f"{INIT_VALUES}")
@@ -279,5 +290,6 @@ def _check_options(options: dict) -> None:
                          f"for a table; use 1, 3 or 5")
 
 
-__all__ = ["AGENTS", "Agent", "HQ_OPTIONS", "HQParams", "LOW_REWARDS", "LowReward", "PVParams",
-           "QParams", "QUIRKS", "TERMINATIONS", "TRACES", "TabularQ", "VARIANTS", "make"]
+__all__ = ["AGENTS", "Agent", "FORGETTING_RULES", "HQ_OPTIONS", "HQParams", "LOW_REWARDS",
+           "LowReward", "PVParams", "QParams", "QUIRKS", "TERMINATIONS", "TRACES", "TabularQ",
+           "VARIANTS", "make"]
