@@ -11,6 +11,8 @@
     gridjax transfer [--out DIR] [--pairs N] ...   the knowledge-transfer experiment (§5.3)
     gridjax hq-study [--out DIR] [--trials N] [--confirm]   which reading of HQ does what
                               the thesis reports; --confirm: the closest, at 100 trials
+    gridjax train-detector [--feature-size F] [--out FILE] ...   train the MLP feature
+                              detector (§4.2), print its accuracy on held-out maps
 """
 
 from __future__ import annotations
@@ -296,6 +298,37 @@ def _transfer(args) -> int:
     return 0
 
 
+def _train_detector(args) -> int:
+    import jax
+
+    from gridjax import detectors
+
+    hidden = tuple(int(width) for width in args.hidden.split(",") if width.strip())
+    given = {key: getattr(args, key) for key in ("steps", "maps")
+             if getattr(args, key) is not None}
+    config = detectors.TrainConfig(feature_size=args.feature_size, hidden=hidden, **given)
+    key = jax.random.key(args.seed)
+    start = time.perf_counter()
+    weights, history = jax.block_until_ready(detectors.train(key, config))
+    seconds = time.perf_counter() - start
+    loss = history["loss"]
+    print(f"trained {config.feature_size}x{config.feature_size} -> {hidden} -> "
+          f"{len(detectors.CLASSES)} classes, {config.steps} steps in {seconds:.1f} s "
+          f"(compiling included); loss {float(loss[0]):.3f} -> {float(loss[-1]):.5f}")
+    held_out = jax.random.fold_in(key, 1)
+    for densities in ((0.2, 0.2), (0.1, 0.4)):
+        scores = detectors.evaluate(weights, held_out, n_maps=args.eval_maps,
+                                    densities=densities)
+        worst = min((a, name) for name, a in scores["per_class"].items() if a is not None)
+        print(f"held-out maps ({args.eval_maps} of 32x32, density {densities[0]:g}"
+              f"{'' if densities[0] == densities[1] else f'-{densities[1]:g}'}): accuracy "
+              f"{scores['accuracy']:.5f} over {sum(scores['counts'].values())} patches; "
+              f"worst class {worst[1]!r} {worst[0]:.4f}")
+    out = detectors.save(args.out or f"detector_f{config.feature_size}.npz", weights)
+    print(f"weights in {out}")
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     from gridjax.thesis import report
 
@@ -425,6 +458,25 @@ def build_parser() -> argparse.ArgumentParser:
                                                    "one per core; 0: run in this process)")
     study.add_argument("--quiet", action="store_true", help="no progress output")
     study.set_defaults(run=_hq_study)
+
+    detect = commands.add_parser(
+        "train-detector", help="train the MLP feature detector (thesis §4.2) into a .npz",
+        description="Train the MLP that classifies an FxF obstacle patch by which neighbours "
+                    "of its centre are blocked (gridjax.detectors: 16 classes), on patches "
+                    "of random maps of the thesis's generator, each class drawn equally "
+                    "often; print its accuracy on the patches of held-out maps and write "
+                    "its weights (for agents.make(..., detector='mlp', "
+                    "detector_weights=FILE)).")
+    detect.add_argument("--feature-size", type=int, default=3, help="F, 3 or 5 (default 3)")
+    detect.add_argument("--hidden", default="32",
+                        help="hidden layer widths, comma-separated (default 32)")
+    detect.add_argument("--steps", type=int, help="Adam steps (default 1500)")
+    detect.add_argument("--maps", type=int, help="training maps of 16x16 (default 64)")
+    detect.add_argument("--eval-maps", type=int, default=64,
+                        help="held-out maps of 32x32 (default 64)")
+    detect.add_argument("--seed", type=int, default=0, help="seed (default 0)")
+    detect.add_argument("--out", help="weights file (default detector_fF.npz)")
+    detect.set_defaults(run=_train_detector)
     return parser
 
 

@@ -21,9 +21,14 @@ thesis reports (:data:`gridjax.agents.hierarchical.REPORTED`). Each quirk is a n
 boolean option (see ``QUIRKS``), so a user can switch one at a time; ``termination``
 (``"goal_cell"``, or ``"goal_block"``: the episode ends on entering the goal's block of
 ``reduction`` × ``reduction`` cells, as the thesis's hierarchical runs do) is an option of
-every agent. ``trace`` chooses the trace layout of the table agents: ``"sparse"`` (exact
-to the dtype's resolution), ``"exact"`` (sparse, sized to evolve bit for bit as a dense
-trace) or ``"dense"``; ``rounding`` how their updates round
+every agent. ``detector`` (the feature and hierarchical agents') turns the patch into a
+state: ``"patch"``, its bits (2^(F²) states), or ``"mlp"``, the class of §4.2's neural
+feature detector (:mod:`gridjax.detectors`, 16 states), applied inside the compiled step;
+its weights (``detector_weights``: a path to an ``.npz``, or a dict of arrays; by default
+the detector that ships with the package) are parameters, traced. ``trace`` chooses the
+trace layout of the table agents: ``"sparse"`` (exact to the dtype's resolution),
+``"exact"`` (sparse, sized to evolve bit for bit as a dense trace) or ``"dense"``;
+``rounding`` how their updates round
 (:data:`gridjax.agents.rounding.ROUNDINGS`): by default the thesis variant in float64 rounds
 each product before it is added, as the listing does, and everything else as XLA compiles
 it (a fused multiply-add may round once).
@@ -35,9 +40,9 @@ import dataclasses
 
 import jax
 
-from gridjax import features, maps
+from gridjax import detectors, features, maps
 from gridjax.agents import traces
-from gridjax.agents.feature import FeatureAgent
+from gridjax.agents.feature import DETECTORS, FeatureAgent, FeatureParams, detected_states
 from gridjax.agents.hierarchical import (HIGH_REWARDS, LOW_ACTIONS, LOW_REWARDS, REPORTED,
                                          HierarchicalAgent, HQParams, LowReward, low_states)
 from gridjax.agents.penalty_value import INIT_VALUES, PenaltyValueAgent, PVParams
@@ -137,19 +142,19 @@ class Agent:
             return CellAgent(height, width, table(
                 height * width, self.capacities[0], minimise=fq, forgetting=fq,
                 forgetting_rule=o.get("forgetting_rule", "episode")))
-        feature_states = 2 ** (o["feature_size"] ** 2)
+        feature_states = detected_states(o["detector"], o["feature_size"])
         if self.name == "hierarchical":
             feature_states = low_states(o["feature_size"], o["low_sees_goal"],
-                                        o["low_actions"] == "absolute")
+                                        o["low_actions"] == "absolute", o["detector"])
         low = table(feature_states, self.capacities[-1],
                     exploration_picks_first_action=o["exploration_picks_first_action"])
         if self.name == "feature":
-            return FeatureAgent(o["feature_size"], low, o["first_action_north"])
+            return FeatureAgent(o["feature_size"], low, o["first_action_north"], o["detector"])
         reduced = features.reduced_size(height, width, o["reduction"])
         return HierarchicalAgent(
             height, width, o["reduction"], o["feature_size"],
             high=table(reduced[0] * reduced[1], self.capacities[0]), low=low,
-            **{name: o[name] for name in ("no_wrap_around", "first_action_north",
+            **{name: o[name] for name in ("no_wrap_around", "first_action_north", "detector",
                                           "low_reward_as_coded", "bonus_after_high_update",
                                           *HQ_OPTIONS)})
 
@@ -201,6 +206,7 @@ def make(name: str, variant: str = "thesis", **kwargs) -> Agent:
         options["trace"] = "sparse"
     if name in ("feature", "hierarchical"):
         options["feature_size"] = 3
+        options["detector"] = "patch"
     if name == "penalty_value":
         options["init_values"] = "manhattan"
     if name == "forgetting":
@@ -214,6 +220,7 @@ def make(name: str, variant: str = "thesis", **kwargs) -> Agent:
             raise ValueError(f"{key}: {value!r} is not a bool")
     options.update(given)
     _check_options(options)
+    weights = _detector_weights(name, options, kwargs.pop("detector_weights", None))
 
     if name == "hierarchical":
         levels = {level: kwargs.pop(level, {}) for level in ("high", "low")}
@@ -228,6 +235,8 @@ def make(name: str, variant: str = "thesis", **kwargs) -> Agent:
         params = HQParams(**{level: _take(f"hierarchical.{level}", given, _Q_DEFAULTS, QParams)
                              for level, given in levels.items()},
                           low_reward=low_reward, redirect_after=redirect_after)
+        if weights is not None:
+            params = params.replace(low=_with_detector(params.low, weights))
         capacities = (_capacity(params.high, options["trace"]),
                       _capacity(params.low, options["trace"]))
     else:
@@ -238,9 +247,34 @@ def make(name: str, variant: str = "thesis", **kwargs) -> Agent:
             if "unknown parameter" in str(error):
                 raise ValueError(f"{error}; options are {tuple(options)}") from None
             raise
+        if weights is not None:
+            params = _with_detector(params, weights)
         capacities = () if name == "penalty_value" else (_capacity(params, options["trace"]),)
     return Agent(name=name, variant=variant, params=params,
                  options=tuple(sorted(options.items())), capacities=capacities)
+
+
+def _detector_weights(name: str, options: dict, given):
+    """The MLP detector's weights for ``detector="mlp"`` (checked against F): loaded from a
+    path, given as a dict of arrays, or by default the shipped ones; None for "patch"."""
+    if options.get("detector", "patch") == "patch":
+        if given is not None:
+            raise ValueError(f"detector_weights: given, but {name!r} "
+                             + ("has detector='patch'; give detector='mlp'"
+                                if "detector" in options else "has no feature detector"))
+        return None
+    size = options["feature_size"]
+    if given is None:
+        return detectors.default_weights(size)
+    if isinstance(given, dict):
+        detectors.check_weights(given, size)
+        return dict(given)
+    return detectors.load(given, size)
+
+
+def _with_detector(params: QParams, weights: dict) -> FeatureParams:
+    return FeatureParams(**{field.name: getattr(params, field.name)
+                            for field in dataclasses.fields(params)}, detector=weights)
 
 
 def _low_reward(given, as_coded: bool) -> LowReward:
@@ -271,6 +305,8 @@ def _check_options(options: dict) -> None:
                          f"{TERMINATIONS}")
     if "trace" in options and options["trace"] not in TRACES:
         raise ValueError(f"trace: {options['trace']!r} is not one of {TRACES}")
+    if "detector" in options and options["detector"] not in DETECTORS:
+        raise ValueError(f"detector: {options['detector']!r} is not one of {DETECTORS}")
     if options["rounding"] not in ROUNDINGS:
         raise ValueError(f"rounding: {options['rounding']!r} is not one of {ROUNDINGS}")
     if "forgetting_rule" in options and options["forgetting_rule"] not in FORGETTING_RULES:

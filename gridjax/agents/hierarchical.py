@@ -5,8 +5,9 @@ desired direction. It learns, and chooses a direction, when the agent enters a n
 ("it receives reward and state information only upon transition into a new state in the
 reduced state space", §6.3), from that step's reward, or the goal reward when the new block
 holds the goal. Low level: the feature learner over the F×F patch in front of the agent in
-the desired direction (A.2.13); its action is relative to that direction, and the agent
-executes it turned by the direction.
+the desired direction (A.2.13), or over its class by §4.4's neural feature detector
+(``detector="mlp"``, :mod:`gridjax.detectors`); its action is relative to that direction,
+and the agent executes it turned by the direction.
 
 Options (quirks of the listing, all on in the thesis variant):
 - ``no_wrap_around``: the executed action is ``low + direction`` with no wrap-around, so
@@ -61,7 +62,7 @@ import jax.numpy as jnp
 
 from gridjax import features
 from gridjax.agents import rounding, traces
-from gridjax.agents.feature import feature_of
+from gridjax.agents.feature import detected_states, seen_state
 from gridjax.agents.tabular import QParams, Table, TabularQ
 from gridjax.env import NUM_ACTIONS, EnvParams, EnvState
 from gridjax.validation import check_range
@@ -155,11 +156,12 @@ class HQState:
     stay_steps: jax.Array
 
 
-def low_states(feature_size: int, sees_goal: bool, absolute: bool) -> int:
-    """The low level's states: 2^(F²) patches, ×2 with the goal's presence, ×4 with the
-    direction (absolute actions)."""
-    return 2 ** (feature_size ** 2) * (2 if sees_goal else 1) * (NUM_ACTIONS if absolute
-                                                                  else 1)
+def low_states(feature_size: int, sees_goal: bool, absolute: bool,
+               detector: str = "patch") -> int:
+    """The low level's states: 2^(F²) patches (or the MLP detector's classes), ×2 with the
+    goal's presence, ×4 with the direction (absolute actions)."""
+    return detected_states(detector, feature_size) * (2 if sees_goal else 1) * (
+        NUM_ACTIONS if absolute else 1)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -179,6 +181,7 @@ class HierarchicalAgent:
     low_sees_goal: bool = False
     low_actions: str = "relative"
     clear_low_traces_on_block: bool = False
+    detector: str = "patch"
 
     @property
     def reduced_shape(self) -> tuple[int, int]:
@@ -194,9 +197,11 @@ class HierarchicalAgent:
         turned = low_action + direction
         return turned if self.no_wrap_around else turned % NUM_ACTIONS
 
-    def _low_state(self, env_state: EnvState, direction):
-        state = feature_of(env_state, direction, self.feature_size)
-        size = 2 ** (self.feature_size ** 2)
+    def _low_state(self, env_state: EnvState, direction, params=None):
+        """``params``: the low level's (:class:`FeatureParams` with ``detector="mlp"``)."""
+        state = seen_state(env_state.grid, env_state.position, direction, self.feature_size,
+                           self.detector, params)
+        size = detected_states(self.detector, self.feature_size)
         if self.low_sees_goal:
             seen = features.in_patch(env_state.goal, env_state.position, direction,
                                      self.feature_size)
@@ -224,7 +229,7 @@ class HierarchicalAgent:
         k_high, k_low = jax.random.split(key)
         high = self.high.begin(k_high, state.high, params.high, self._block(env_state.position))
         direction = high.action
-        low_state = self._low_state(env_state, direction)
+        low_state = self._low_state(env_state, direction, params.low)
         if self.first_action_north:
             low = self.low.begin(k_low, state.low, params.low, low_state, action=0)
             action = low.action
@@ -272,7 +277,8 @@ class HierarchicalAgent:
         else:
             low_reward = self._low_reward(params.low_reward, collided, bonus > 0,
                                           state.action, state.direction)
-        low = self.low.learn(k_low, state.low, params.low, self._low_state(env_state, direction),
+        low_state = self._low_state(env_state, direction, params.low)
+        low = self.low.learn(k_low, state.low, params.low, low_state,
                              jnp.asarray(low_reward, reward.dtype), active)
         if self.clear_low_traces_on_block:
             low = low.replace(trace=traces.decay_or_clear(low.trace, False, 1.0,

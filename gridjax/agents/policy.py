@@ -4,7 +4,8 @@ per cell the value of its greedy action and that action.
 - "qlambda": max over a of Q(s, a) and its argmax (A.2.7 EGreedy without exploration);
 - "forgetting": min and argmin (FGreedy, A.2.7), FQ minimising penalties;
 - "penalty_value": V(s) and Eq. 4.2's greedy move;
-- "feature": Q of the patch each cell shows (§4.2), max and argmax;
+- "feature": Q of the patch each cell shows (§4.2), or of its class with the MLP detector,
+  max and argmax;
 - "hierarchical": the high level's Q on the grid reduced by R (§4.3), max and argmax: one
   value and one desired direction per block.
 
@@ -18,7 +19,7 @@ from typing import NamedTuple
 import jax
 import jax.numpy as jnp
 
-from gridjax import features
+from gridjax import detectors, features
 
 __all__ = ["greedy_map", "GreedyMap"]
 
@@ -53,7 +54,9 @@ def greedy_map(agent, state, grid) -> GreedyMap:
     if agent.name == "penalty_value":
         actions = jax.vmap(lambda cell: learner.greedy_action(state.values, grid, cell))(cells)
         return GreedyMap(learner.values(state), actions.reshape(height, width))
-    seen = jax.vmap(lambda cell: features.feature_index(
+    read = (features.feature_index if learner.detector == "patch"
+            else lambda area: detectors.classify(agent.params.detector, area))
+    seen = jax.vmap(lambda cell: read(
         features.patch(grid, cell, features.CENTRED, learner.feature_size)))(cells)
     q = learner.values(state)[seen].reshape(height, width, -1)
     return _greedy(q, learner.table.minimise)
