@@ -11,6 +11,8 @@
     gridjax transfer [--out DIR] [--pairs N] ...   the knowledge-transfer experiment (§5.3)
     gridjax hq-study [--out DIR] [--trials N] [--confirm]   which reading of HQ does what
                               the thesis reports; --confirm: the closest, at 100 trials
+    gridjax beyond [--out DIR] [--trials N]   what the thesis proposes and never builds,
+                              measured (sweeps/beyond_*.toml), into REPRODUCTION.md
     gridjax train-detector [--feature-size F] [--out FILE] ...   train the MLP feature
                               detector (§4.2), print its accuracy on held-out maps
 """
@@ -94,6 +96,25 @@ class _Progress:
             self.bar.close()
 
 
+class _Stages:
+    """A command's runs one after another, each named as it starts and shown by a
+    :class:`_Progress` of its own."""
+
+    def __init__(self, quiet: bool):
+        self.quiet, self.shown = quiet, None
+
+    def __call__(self, name: str) -> _Progress:
+        self.close()
+        if not self.quiet:
+            print(f"{name}: running", flush=True)
+        self.shown = _Progress(self.quiet)
+        return self.shown
+
+    def close(self):
+        if self.shown is not None:
+            self.shown.close()
+
+
 def _keep_compiled(cache_dir=None) -> None:
     """Keep compiled programs across runs, in ``cache_dir`` where given."""
     import jax
@@ -162,24 +183,13 @@ def _reproduce(args) -> int:
 
     _keep_compiled(args.cache_dir)
     configs, transfer = reproduce.select(reproduce.thesis_configs(args.sweeps), args.only)
-    shown: list[_Progress] = []
-
-    def start(name: str) -> _Progress:
-        """A progress display of its own for each result."""
-        for progress in shown:
-            progress.close()
-        if not args.quiet:
-            print(f"{name}: running", flush=True)
-        shown[:] = [_Progress(args.quiet)]
-        return shown[0]
-
+    start = _Stages(args.quiet)
     try:
         reproduce.run(configs, args.out, trials=args.trials, transfer=transfer,
                       on_start=start, lanes=args.lanes, workers=args.workers,
                       executor=_executor(args))
     finally:
-        for progress in shown:
-            progress.close()
+        start.close()
     print(f"report in {report.write(args.out, args.report)}")
     return 0
 
@@ -199,6 +209,20 @@ def _hq_study(args) -> int:
                                on_step=None if args.quiet else step)
     print(f"best reading: {summary['best']}; {time.perf_counter() - started:.0f} s; "
           f"table in {out / 'summary.md'}")
+    return 0
+
+
+def _beyond(args) -> int:
+    from gridjax.thesis import beyond, report
+
+    _keep_compiled()
+    started, start = time.perf_counter(), _Stages(args.quiet)
+    try:
+        beyond.run(args.out, trials=args.trials, workers=args.workers, on_start=start)
+    finally:
+        start.close()
+    print(f"{time.perf_counter() - started:.0f} s; tables in "
+          f"{Path(args.out) / 'summary.md'}; report in {report.write()}")
     return 0
 
 
@@ -458,6 +482,22 @@ def build_parser() -> argparse.ArgumentParser:
                                                    "one per core; 0: run in this process)")
     study.add_argument("--quiet", action="store_true", help="no progress output")
     study.set_defaults(run=_hq_study)
+
+    further = commands.add_parser(
+        "beyond", help="what the thesis proposes and never builds, measured",
+        description="Run the experiments of sweeps/beyond_*.toml (the MLP feature detector, "
+                    "deeper hierarchies, trace-based forgetting) into DIR (resuming what is "
+                    "there), tabulate each question's paired comparisons in DIR/summary.md "
+                    "and rewrite REPRODUCTION.md.")
+    further.add_argument("--out", default="reproduction/results/beyond",
+                         help="results directory (default reproduction/results/beyond)")
+    further.add_argument("--trials", type=int, help="trials per point (default: each "
+                                                    "config's)")
+    further.add_argument("--workers", type=int, help="worker processes, one core each "
+                                                     "(default: one per core; 0: run in "
+                                                     "this process)")
+    further.add_argument("--quiet", action="store_true", help="no progress output")
+    further.set_defaults(run=_beyond)
 
     detect = commands.add_parser(
         "train-detector", help="train the MLP feature detector (thesis §4.2) into a .npz",

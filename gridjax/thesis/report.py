@@ -6,9 +6,10 @@ For every table, the thesis's rows (:data:`gridjax.thesis.published.TABLES`) bes
 ones with 95 % intervals and trial counts; for every figure, its caption and set-up, the
 measured curve per agent with the optimal distance, and the plot; for every stated
 conclusion (:data:`gridjax.thesis.published.CLAIMS`) its measurement and verdict
-(:mod:`gridjax.thesis.claims`); then the knowledge-transfer experiment (§5.3) where it was run,
-the thesis's defects and gridjax's differences, and how to rerun. A result whose directory
-is missing is reported as not run.
+(:mod:`gridjax.thesis.claims`); then, each where it was run, the knowledge-transfer
+experiment (§5.3), the study of HQ's readings and what the thesis proposes and never builds
+(:mod:`gridjax.thesis.beyond`); the thesis's defects and gridjax's differences, and how to
+rerun. A result whose directory is missing is reported as not run.
 """
 
 from __future__ import annotations
@@ -109,7 +110,8 @@ def render(results_dir=RESULTS_DIR, link_from=Path(".")) -> str:
         else:
             parts.append(_figure_section(result, res, kinds, link))
         parts.extend(_claim_text(o) for o in outcomes[result])
-    parts += [_transfer(results_dir), _hq_study(results_dir, link), _defects(),
+    parts += [_transfer(results_dir), _hq_study(results_dir, link),
+              _beyond(results_dir, link), _defects(),
               _rerun(results_dir, loaded, states, link)]
     return "\n\n".join(part.rstrip() for part in parts if part) + "\n"
 
@@ -404,6 +406,17 @@ def _hq_study(results_dir: Path, link) -> str:
     if confirmed.exists():
         parts += ["### The nearest readings again, at 100 trials", confirmed.read_text().strip()]
     return "\n\n".join(parts)
+
+
+def _beyond(results_dir: Path, link) -> str:
+    """What the thesis proposes and never builds, measured (``gridjax beyond``), from the
+    tables it wrote, where it was run."""
+    head = "## Beyond the thesis"
+    summary = results_dir / "beyond" / "summary.md"
+    if not summary.exists():
+        return (f"{head}\n\nNot run: `{link(summary.parent)}` holds no summary "
+                f"(`gridjax beyond`).")
+    return f"{head}\n\n{summary.read_text().strip()}"
 
 
 def _transfer(results_dir: Path) -> str:
