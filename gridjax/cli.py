@@ -1,7 +1,8 @@
 """The ``gridjax`` command line. The only module that reads argv or prints for a person.
 
     gridjax sweep CONFIG [--out DIR] [--trials N] [--episodes N] [--seed S] [--workers N]
-                  [--executor local|ray] [--address ADDR] [--cache-dir DIR] [--quiet]
+                  [--executor local|ray] [--address ADDR] [--gpus-per-task G]
+                  [--cache-dir DIR] [--quiet]
     gridjax show DIR          the summary as a table, beside the thesis's where it has one
     gridjax plot DIR          (re)draw the plots
     gridjax validate CONFIG   check a config without running it
@@ -125,13 +126,17 @@ def _keep_compiled(cache_dir=None) -> None:
 
 
 def _executor_arguments(parser) -> None:
-    """Where a command's sweep chunks run: ``--executor``, ``--address``, ``--cache-dir``."""
+    """Where a command's sweep chunks run: ``--executor``, ``--address``,
+    ``--gpus-per-task``, ``--cache-dir``."""
     parser.add_argument("--executor", choices=("local", "ray"), default="local",
                         help="where chunks run: local worker processes (default) or the "
                              "tasks of a Ray cluster (pip install 'gridjax[ray]')")
     parser.add_argument("--address", help="with --executor ray: the cluster's head, "
                                           "host:port (default: RAY_ADDRESS, a cluster `ray "
                                           "start` made on this machine, else a new local one)")
+    parser.add_argument("--gpus-per-task", type=float,
+                        help="with --executor ray: the GPUs each chunk's task asks for "
+                             "(default: 1 where the cluster has GPUs, else 0)")
     parser.add_argument("--cache-dir", help="JAX's compilation cache, for this process and "
                                             "its workers (a directory every node shares, on "
                                             "a cluster; default $GRIDJAX_CACHE or "
@@ -141,10 +146,14 @@ def _executor_arguments(parser) -> None:
 def _executor(args):
     """Where the chunks run: ``None`` (local workers) or a Ray executor."""
     if args.executor == "local":
+        if args.gpus_per_task is not None:
+            raise ValueError("--gpus-per-task: the GPUs of a Ray cluster's tasks; give it "
+                             "with --executor ray")
         return None
     from gridjax import ray_executor
 
-    return ray_executor.RayExecutor(args.address, cache_dir=args.cache_dir)
+    return ray_executor.RayExecutor(args.address, cache_dir=args.cache_dir,
+                                    gpus=args.gpus_per_task)
 
 
 def _sweep(args) -> int:

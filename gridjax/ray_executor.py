@@ -31,7 +31,7 @@ from gridjax import workers as processes
 from gridjax.version import __version__
 
 __all__ = ["CHECK_TIMEOUT_S", "CONNECT_TIMEOUT_S", "DISTRIBUTION", "MAX_RETRIES",
-           "PROGRESS_EVERY_S", "RayExecutor"]
+           "PROGRESS_EVERY_S", "RayExecutor", "gpus_per_task"]
 
 MAX_RETRIES = 3
 """Times Ray runs a chunk again whose worker died (killed, out of memory, its node gone)
@@ -73,6 +73,22 @@ def _check_reachable(address: str | None) -> None:
         raise ValueError(f"--address {address}: no Ray cluster answers there "
                          f"({error.strerror or error}); start one with `ray start --head`, "
                          f"or give the address it printed") from None
+
+
+def gpus_per_task(given: float | None, resources: dict) -> float:
+    """The GPUs a chunk's task asks for: ``given``, or, where not given, one where the
+    cluster has GPUs (``resources``: ``ray.cluster_resources()``), else none. Ray gives a
+    task that asks for GPUs its own (``CUDA_VISIBLE_DEVICES``), so that its pool runs on
+    them (:mod:`gridjax.pool.devices`, where it has several)."""
+    if given is None:
+        return 1.0 if resources.get("GPU", 0) >= 1 else 0.0
+    if not given >= 0:
+        raise ValueError(f"--gpus-per-task: {given:g}; give a number of GPUs, 0 or more "
+                         f"(a fraction shares a GPU between tasks)")
+    if given > resources.get("GPU", 0):
+        raise ValueError(f"--gpus-per-task: {given:g}, but the cluster has "
+                         f"{resources.get('GPU', 0):g} GPUs; give at most that, or 0")
+    return float(given)
 
 
 def _claim_core() -> None:
@@ -131,7 +147,8 @@ def _call(setup: dict, payload: bytes):
 class RayExecutor:
     """Chunks run as Ray tasks, one CPU each, on the cluster at ``address`` (``None``:
     what ``ray.init()`` finds, ``RAY_ADDRESS`` or a cluster started on this machine, else
-    a new local instance of ``num_cpus`` CPUs), as many at once as it has CPUs. Its
+    a new local instance of ``num_cpus`` CPUs), as many at once as it has CPUs (and GPUs
+    for them, each task asking for ``gpus`` of them: :func:`gpus_per_task`). Its
     workers keep JAX's persistent compilation cache in ``cache_dir`` where given (storage
     every node shares, so that a program compiles once for the cluster), else where this
     process keeps it. Before any work: an error naming what to do where Ray is not
@@ -142,7 +159,7 @@ class RayExecutor:
     plots_in_workers = False
 
     def __init__(self, address: str | None = None, cache_dir=None,
-                 num_cpus: int | None = None):
+                 num_cpus: int | None = None, gpus: float | None = None):
         ray = _ray()
         _check_reachable(address)
         self._running: dict = {}  # future: its task
@@ -157,9 +174,16 @@ class RayExecutor:
                                  f"give the address `ray start --head` printed") from None
         try:
             self._check_cluster(ray)
+            resources = ray.cluster_resources()
+            self.gpus = gpus_per_task(gpus, resources)
             from ray.util.queue import Queue
+            from ray.util.scheduling_strategies import NodeAffinitySchedulingStrategy
 
-            self.messages = Queue()
+            # on the driver's node: a node that leaves the cluster takes its actors with
+            # it, and every chunk reporting to a queue gone would fail
+            self.messages = Queue(actor_options=dict(
+                scheduling_strategy=NodeAffinitySchedulingStrategy(
+                    ray.get_runtime_context().get_node_id(), soft=False)))
         except BaseException:
             self.close()
             raise
@@ -170,8 +194,11 @@ class RayExecutor:
         self._setup = ray.put(dict(messages=self.messages, settings=settings,
                                    xla_flags=os.environ.get("XLA_FLAGS", ""),
                                    shared=self._shared))
-        self._remote = ray.remote(num_cpus=1, max_retries=MAX_RETRIES)(_call)
-        self.workers = max(1, int(ray.cluster_resources().get("CPU", 1)))
+        self._remote = ray.remote(num_cpus=1, num_gpus=self.gpus,
+                                  max_retries=MAX_RETRIES)(_call)
+        at_once = [resources.get("CPU", 1)] + ([resources["GPU"] / self.gpus] if self.gpus
+                                               else [])
+        self.workers = max(1, int(min(at_once)))
         self.cache: dict = {}  # what this process compiles (the jobs' maps)
 
     @staticmethod

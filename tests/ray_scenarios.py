@@ -4,9 +4,11 @@ OUT/outcomes.json. Usage: python tests/ray_scenarios.py OUT"""
 
 import json
 import os
+import shutil
 import signal
 import subprocess
 import sys
+import tempfile
 import time
 from pathlib import Path
 
@@ -18,6 +20,11 @@ ROOT = Path(__file__).parents[1]
 QUICK = ROOT / "sweeps/quick.toml"
 SMALL = dict(trials=4, episodes=5)
 LONGER = dict(trials=4, episodes=40)  # chunks long enough to report progress midway
+PORT = 6391
+NODE = "GRIDJAX_RAY_NODE"  # its value, head or second, marks a node's processes
+# the head finds a node gone within a second (Ray's default: 5 health checks 3 s apart)
+HEALTH_CHECKS = dict(RAY_health_check_initial_delay_ms="0", RAY_health_check_period_ms="300",
+                     RAY_health_check_timeout_ms="300", RAY_health_check_failure_threshold="2")
 
 
 def _descendants(root: int) -> set[int]:
@@ -48,6 +55,57 @@ def _running_chunk() -> int | None:
     return None
 
 
+def _marked(marker: bytes) -> list[int]:
+    """The live processes whose environment holds ``marker``."""
+    found = []
+    for proc in Path("/proc").iterdir():
+        try:
+            if proc.name.isdigit() and marker in (proc / "environ").read_bytes():
+                found.append(int(proc.name))
+        except OSError:
+            pass
+    return found
+
+
+def _node_left(command: list[str]) -> dict:
+    """A two-node cluster (``ray start --head``, a second node joining it, one CPU each,
+    each with a temporary directory of its own), ``command`` run on it, and the second
+    node's every process killed (SIGKILL) once it runs a chunk: the chunk's process, those
+    killed, the command's exit status and errors, the cluster's start and the whole's
+    seconds."""
+    ray_cli = Path(sys.executable).with_name("ray")
+    started = time.perf_counter()
+    head, second = (Path(tempfile.mkdtemp(prefix=f"gjr{i}-", dir="/tmp")) for i in (1, 2))
+    try:
+        common = ["--num-cpus", "1", "--disable-usage-stats"]
+        subprocess.run([ray_cli, "start", "--head", "--port", str(PORT), "--temp-dir", head,
+                        "--include-dashboard", "false", *common], check=True, timeout=120,
+                       capture_output=True, env=dict(os.environ, **HEALTH_CHECKS, **{NODE: "head"}))
+        subprocess.run([ray_cli, "start", "--address", f"127.0.0.1:{PORT}", "--temp-dir",
+                        second, *common], check=True, timeout=120, capture_output=True,
+                       env=dict(os.environ, **{NODE: "second"}))
+        outcome = dict(start_s=time.perf_counter() - started, chunk=None, killed=[])
+        driver = subprocess.Popen(command, stderr=subprocess.PIPE, text=True)
+        deadline = time.monotonic() + 120
+        while outcome["chunk"] is None and driver.poll() is None and time.monotonic() < deadline:
+            chunks = [pid for pid in _marked(f"{NODE}=second".encode()) if Path(
+                f"/proc/{pid}/cmdline").read_bytes().startswith(b"ray::_call")]
+            if chunks:
+                time.sleep(0.3)  # into its pool's run
+                outcome.update(chunk=chunks[0], killed=_marked(f"{NODE}=second".encode()))
+                for pid in outcome["killed"]:
+                    os.kill(pid, signal.SIGKILL)
+            time.sleep(0.05)
+        outcome.update(code=driver.wait(timeout=300), stderr=driver.stderr.read()[-2000:],
+                       seconds=time.perf_counter() - started)
+        return outcome
+    finally:
+        for pid in _marked(f"{NODE}=".encode()):
+            os.kill(pid, signal.SIGKILL)
+        shutil.rmtree(head, ignore_errors=True)
+        shutil.rmtree(second, ignore_errors=True)
+
+
 def _driver_killed(command: list[str], chunks: Path) -> list:
     """``command`` killed (SIGKILL) once it has saved a chunk, then run again to its end:
     the chunks saved when it was killed, and the second run's exit status and errors."""
@@ -74,10 +132,15 @@ def main(out: Path) -> None:
     (out / "namespace").write_text(os.readlink("/proc/self/ns/net"))  # for the cleanup
     outcomes = {}
     cfg = sweep.load_config(QUICK)
-    ray.init(address="local", num_cpus=2, include_dashboard=False, log_to_driver=False)
+    # GPUs Ray is told of (none is here): each chunk's task asks for one, and gets its own
+    ray.init(address="local", num_cpus=2, num_gpus=2, include_dashboard=False,
+             log_to_driver=False)
     try:
         with ray_executor.RayExecutor() as executor:
             outcomes["workers"] = executor.workers
+            visible = [executor.submit(os.getenv, "CUDA_VISIBLE_DEVICES")
+                       for _ in range(2)]
+            outcomes["gpus"] = [executor.gpus, sorted(task.result() for task in visible)]
             started = time.perf_counter()
             seen = []
             sweep.run(cfg.replace(**SMALL), out / "small", lanes=4, executor=executor,
@@ -99,7 +162,7 @@ def main(out: Path) -> None:
             outcomes["killed"] = killed
 
         address = ray.get_runtime_context().gcs_address
-        command = lambda sizes, name: [
+        command = lambda sizes, name, address=address: [
             sys.executable, "-m", "gridjax.cli", "sweep", str(QUICK), "--trials",
             str(sizes["trials"]), "--episodes", str(sizes["episodes"]), "--lanes", "4",
             "--quiet", "--executor", "ray", "--address", address, "--out", str(out / name)]
@@ -119,6 +182,7 @@ def main(out: Path) -> None:
         outcomes["no_gridjax"] = _error(ray_executor.RayExecutor)
     finally:
         ray.shutdown()
+    outcomes["node_left"] = _node_left(command(SMALL, "node-left", f"127.0.0.1:{PORT}"))
     outcomes["unreachable"] = _error(lambda: ray_executor.RayExecutor("127.0.0.1:9"))
     (out / "outcomes.json").write_text(json.dumps(outcomes))
 

@@ -1,10 +1,12 @@
 """The Ray executor: a sweep's chunks as tasks of a local Ray instance give the local
-executor's results, also with a Ray worker killed in the middle of a chunk, from the
-command line, and with the command killed and run again; and its bad input (Ray missing, an address that does not answer, a cluster
+executor's results, also with a Ray worker killed in the middle of a chunk, with a node
+of a two-node cluster gone while it runs a chunk, from the command line, and with the
+command killed and run again; and its bad input (Ray missing, an address that does not answer, a cluster
 without gridjax) is one clear error before any work.
 
-The Ray instance runs in a network namespace of its own, where loopback is all there is
-(``unshare -n``), started and stopped by tests/ray_scenarios.py, once for the module."""
+The Ray instance and the cluster run in a network namespace of their own, where loopback
+is all there is (``unshare -n``), started and stopped by tests/ray_scenarios.py, once for
+the module."""
 
 import json
 import os
@@ -89,12 +91,17 @@ def _same(reference, directory: Path) -> None:
         p.name for p in (directory / "chunks").iterdir())
 
 
-def test_ray_tasks_give_the_local_executors_results(scenarios, tmp_path_factory):
+@pytest.fixture(scope="module")
+def small(tmp_path_factory):
+    """The local executor's run of the scenarios' small sweep."""
+    return _local(tmp_path_factory, "small", trials=4, episodes=5)
+
+
+def test_ray_tasks_give_the_local_executors_results(scenarios, small):
     outcomes, out = scenarios
-    reference = _local(tmp_path_factory, "small", trials=4, episodes=5)
-    _same(reference, out / "small")
+    _same(small, out / "small")
     assert outcomes["workers"] == 2
-    assert outcomes["last_progress"] == [16, 16, reference.manifest["agent_steps"]]
+    assert outcomes["last_progress"] == [16, 16, small.manifest["agent_steps"]]
     assert results.load(out / "small").manifest["workers"] == 2
 
 
@@ -116,6 +123,41 @@ def test_the_driver_killed_continues_from_its_chunks_when_run_again(scenarios, l
     assert 1 <= saved < len(list((longer.directory / "chunks").iterdir()))
     assert code == 0, stderr
     _same(longer, out / "driver-killed")
+
+
+def test_a_cluster_with_gpus_gives_each_chunks_task_one_of_its_own(scenarios):
+    outcomes, _ = scenarios
+    gpus, visible = outcomes["gpus"]
+    assert gpus == 1.0
+    assert len(visible) == 2 and set(visible) <= {"0", "1"}  # one of the two, each
+
+
+def test_gpus_per_task_by_default_one_where_the_cluster_has_gpus():
+    from gridjax import ray_executor
+
+    assert ray_executor.gpus_per_task(None, {"CPU": 8.0, "GPU": 2.0}) == 1.0
+    assert ray_executor.gpus_per_task(None, {"CPU": 8.0}) == 0.0
+    assert ray_executor.gpus_per_task(0.5, {"CPU": 8.0, "GPU": 1.0}) == 0.5
+    with pytest.raises(ValueError, match="--gpus-per-task: -1; give a number of GPUs"):
+        ray_executor.gpus_per_task(-1, {"GPU": 1.0})
+    with pytest.raises(ValueError, match="--gpus-per-task: 1, but the cluster has 0 GPUs"):
+        ray_executor.gpus_per_task(1, {"CPU": 2.0})
+
+
+def test_gpus_per_task_needs_the_ray_executor(capsys, tmp_path):
+    assert cli.main(["sweep", str(QUICK), "--gpus-per-task", "1", "--out",
+                     str(tmp_path / "out")]) == 2
+    assert "--gpus-per-task: the GPUs of a Ray cluster's tasks; give it with --executor ray" in (
+        capsys.readouterr().err)
+    assert not (tmp_path / "out").exists()
+
+
+def test_a_node_that_leaves_the_cluster_has_its_chunks_run_on_the_others(scenarios, small):
+    outcomes, out = scenarios
+    left = outcomes["node_left"]
+    assert left["chunk"] in left["killed"]  # a chunk of the sweep ran on the second node
+    assert left["code"] == 0, left["stderr"]
+    _same(small, out / "node-left")
 
 
 def test_the_command_runs_on_a_cluster_at_an_address(scenarios):
