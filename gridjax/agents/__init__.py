@@ -8,11 +8,13 @@
 - ``"penalty_value"``: §4.1's state-value agent (Eqs. 4.1–4.3).
 - ``"feature"``: Q(λ) over the F×F patch around the agent (A.2.10 'FB').
 - ``"hierarchical"``: high-level Q(λ) on the grid reduced by R, low-level feature learner on
-  the patch in front in the desired direction (A.2.10 'HQ'); ``high=dict(...)`` and
-  ``low=dict(...)`` hold each level's α, λ, γ, ε; ``low_reward`` (a name of
-  ``LOW_REWARDS`` or a dict of :class:`LowReward`'s magnitudes) and ``redirect_after`` are
-  its other parameters, and ``HQ_OPTIONS`` its readings of what the text leaves open (see
-  :mod:`gridjax.agents.hierarchical`).
+  the patch in front in the desired direction (A.2.10 'HQ'), or with ``reductions`` (a list,
+  finest first; ``reduction`` is its first) one high level per R (§7.5);
+  ``high=dict(...)`` and ``low=dict(...)`` hold each level's α, λ, γ, ε, ``upper`` those
+  of the levels above the high one (a dict for all, or a list; by default the high
+  level's); ``low_reward`` (a name of ``LOW_REWARDS`` or a dict of :class:`LowReward`'s
+  magnitudes) and ``redirect_after`` are its other parameters, and ``HQ_OPTIONS`` its
+  readings of what the text leaves open (see :mod:`gridjax.agents.hierarchical`).
 
 ``variant="thesis"`` reproduces Appendix A's listing, quirks included; ``"described"`` does
 what Chapters IV and VI describe; ``"reported"`` (the hierarchical agent alone) is the
@@ -20,7 +22,8 @@ described one with the reading of what the text leaves open that comes nearest w
 thesis reports (:data:`gridjax.agents.hierarchical.REPORTED`). Each quirk is a named
 boolean option (see ``QUIRKS``), so a user can switch one at a time; ``termination``
 (``"goal_cell"``, or ``"goal_block"``: the episode ends on entering the goal's block of
-``reduction`` × ``reduction`` cells, as the thesis's hierarchical runs do) is an option of
+``reduction`` × ``reduction`` cells, the finest level's with ``reductions``, as the
+thesis's hierarchical runs do) is an option of
 every agent. ``detector`` (the feature and hierarchical agents') turns the patch into a
 state: ``"patch"``, its bits (2^(F²) states), or ``"mlp"``, the class of §4.2's neural
 feature detector (:mod:`gridjax.detectors`, 16 states), applied inside the compiled step;
@@ -45,6 +48,7 @@ from gridjax.agents import traces
 from gridjax.agents.feature import DETECTORS, FeatureAgent, FeatureParams, detected_states
 from gridjax.agents.hierarchical import (HIGH_REWARDS, LOW_ACTIONS, LOW_REWARDS, REPORTED,
                                          HierarchicalAgent, HQParams, LowReward, low_states)
+from gridjax.agents.levels import level_states
 from gridjax.agents.penalty_value import INIT_VALUES, PenaltyValueAgent, PVParams
 from gridjax.agents.qlambda import CellAgent
 from gridjax.agents.rounding import ROUNDINGS, rounds_products
@@ -150,10 +154,12 @@ class Agent:
                     exploration_picks_first_action=o["exploration_picks_first_action"])
         if self.name == "feature":
             return FeatureAgent(o["feature_size"], low, o["first_action_north"], o["detector"])
-        reduced = features.reduced_size(height, width, o["reduction"])
+        states = level_states(height, width, o["reductions"])
         return HierarchicalAgent(
             height, width, o["reduction"], o["feature_size"],
-            high=table(reduced[0] * reduced[1], self.capacities[0]), low=low,
+            high=table(states[0], self.capacities[0]), low=low,
+            upper_reductions=o["reductions"][1:],
+            upper=tuple(map(table, states[1:], self.capacities[1:-1])),
             **{name: o[name] for name in ("no_wrap_around", "first_action_north", "detector",
                                           "low_reward_as_coded", "bonus_after_high_update",
                                           *HQ_OPTIONS)})
@@ -213,6 +219,7 @@ def make(name: str, variant: str = "thesis", **kwargs) -> Agent:
         options["forgetting_rule"] = "episode"
     if name == "hierarchical":
         options.update({key: values[0] for key, values in HQ_OPTIONS.items()})
+        options["reductions"] = None  # (reduction,) unless given
     given = {key: kwargs.pop(key) for key in list(kwargs) if key in options}
     for key, value in given.items():
         if (key in QUIRKS or HQ_OPTIONS.get(key) == (False, True)) and not isinstance(
@@ -220,25 +227,31 @@ def make(name: str, variant: str = "thesis", **kwargs) -> Agent:
             raise ValueError(f"{key}: {value!r} is not a bool")
     options.update(given)
     _check_options(options)
+    if name == "hierarchical":
+        options["reductions"] = _reductions(options["reductions"], given)
+        options["reduction"] = options["reductions"][0]
     weights = _detector_weights(name, options, kwargs.pop("detector_weights", None))
 
     if name == "hierarchical":
         levels = {level: kwargs.pop(level, {}) for level in ("high", "low")}
+        upper = _upper(kwargs.pop("upper", None), levels["high"],
+                       len(options["reductions"]) - 1)
         low_reward = _low_reward(kwargs.pop("low_reward", None),
                                  options["low_reward_as_coded"])
         redirect_after = kwargs.pop("redirect_after", 0)
         if kwargs:
             raise ValueError(f"hierarchical: unknown parameter or option "
                              f"{sorted(kwargs)[0]!r}; give each level's alpha, lam, gamma, "
-                             f"epsilon as high=dict(...) and low=dict(...), parameters "
-                             f"low_reward, redirect_after, options {tuple(options)}")
+                             f"epsilon as high=dict(...) and low=dict(...) (and upper=, "
+                             f"for the levels above the high one), parameters low_reward, "
+                             f"redirect_after, options {tuple(options)}")
         params = HQParams(**{level: _take(f"hierarchical.{level}", given, _Q_DEFAULTS, QParams)
                              for level, given in levels.items()},
-                          low_reward=low_reward, redirect_after=redirect_after)
+                          low_reward=low_reward, redirect_after=redirect_after, upper=upper)
         if weights is not None:
             params = params.replace(low=_with_detector(params.low, weights))
-        capacities = (_capacity(params.high, options["trace"]),
-                      _capacity(params.low, options["trace"]))
+        capacities = tuple(_capacity(level, options["trace"])
+                           for level in (params.high, *params.upper, params.low))
     else:
         cls = PVParams if name == "penalty_value" else QParams
         try:
@@ -275,6 +288,47 @@ def _detector_weights(name: str, options: dict, given):
 def _with_detector(params: QParams, weights: dict) -> FeatureParams:
     return FeatureParams(**{field.name: getattr(params, field.name)
                             for field in dataclasses.fields(params)}, detector=weights)
+
+
+def _reductions(reductions, given: dict) -> tuple[int, ...]:
+    """HQ's reductions, finest first: ``reductions`` (a list or tuple) or, without it,
+    (``reduction``,)."""
+    if reductions is None:
+        return (given.get("reduction", 5),)
+    allowed = ("a non-empty list of integers >= 1, increasing, each a multiple of the one "
+               "before (each level's R, finest first)")
+    if not isinstance(reductions, (list, tuple)) or not reductions:
+        raise ValueError(f"reductions: {reductions!r} is not {allowed}")
+    for r in reductions:
+        if isinstance(r, bool) or not isinstance(r, int) or r < 1:
+            raise ValueError(f"reductions: {r!r} is not an integer >= 1; give {allowed}")
+    for finer, coarser in zip(reductions, reductions[1:]):
+        if coarser <= finer or coarser % finer:
+            raise ValueError(f"reductions: {coarser} after {finer} is not a larger multiple "
+                             f"of it (a level's block holds whole blocks of the level below); "
+                             f"give {allowed}")
+    if "reduction" in given and given["reduction"] != reductions[0]:
+        raise ValueError(f"reductions: the first, {reductions[0]}, is the high level's R, "
+                         f"but reduction is {given['reduction']}; give one of them")
+    return tuple(reductions)
+
+
+def _upper(given, high: dict, n_upper: int) -> tuple[QParams, ...]:
+    """The Q(λ) parameters of the levels above the high one: a dict for every one of them,
+    or a list of one dict per level; what a level's dict leaves out is the high level's."""
+    if given is None:
+        given = [{}] * n_upper
+    elif n_upper == 0:
+        raise ValueError("upper: the agent has no level above the high one; give "
+                         "reductions with more than one R")
+    elif isinstance(given, dict):
+        given = [given] * n_upper
+    if (not isinstance(given, (list, tuple)) or len(given) != n_upper
+            or not all(isinstance(level, dict) for level in given)):
+        raise ValueError(f"upper: {given!r} is neither a dict of alpha, lam, gamma, epsilon "
+                         f"nor a list of {n_upper} (one per reduction after the first)")
+    return tuple(_take(f"hierarchical.upper[{i}]", dict(high, **level), _Q_DEFAULTS, QParams)
+                 for i, level in enumerate(given))
 
 
 def _low_reward(given, as_coded: bool) -> LowReward:

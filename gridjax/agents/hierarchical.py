@@ -50,6 +50,11 @@ reading named, the reported one :data:`REPORTED`'s):
   so a block's rewards reach only the actions taken in it (kept: "It is important for
   correct learning that the low-level agent associates the rewards seen with all actions
   taken to achieve that reward", §7.2.2).
+
+Levels: with ``reductions`` R₁ < R₂ < … the agent has a high level per reduction, each
+choosing the desired direction of the level below on its own reduced grid and learning on
+its own block transitions (§7.5; gridjax's design, in :mod:`gridjax.agents.levels`); with
+one reduction it is the agent above, step for step.
 """
 
 from __future__ import annotations
@@ -63,6 +68,7 @@ import jax.numpy as jnp
 from gridjax import features
 from gridjax.agents import rounding, traces
 from gridjax.agents.feature import detected_states, seen_state
+from gridjax.agents.levels import Level, Levels, Stay
 from gridjax.agents.tabular import QParams, Table, TabularQ
 from gridjax.env import NUM_ACTIONS, EnvParams, EnvState
 from gridjax.validation import check_range
@@ -131,11 +137,14 @@ hq-study`` (reproduction/results/hq_study/, confirmed in its confirm/):
 class HQParams:
     """high, low: each level's Q(λ) parameters; low_reward: :class:`LowReward`;
     redirect_after: int, steps without a new direction after which the high level chooses
-    one in its block (0: never)."""
+    one in its block (0: never; for a level above it, choices of the level below); upper:
+    the Q(λ) parameters of the levels above the high one, finest first (none with two
+    levels)."""
     high: QParams
     low: QParams
     low_reward: LowReward
     redirect_after: int = 0
+    upper: tuple = ()
 
     def __post_init__(self):
         check_range("redirect_after", self.redirect_after, 0, integer=True)
@@ -146,7 +155,9 @@ class HQState:
     """high, low: the two learners' tables; direction: int32, the desired direction;
     position: int32[2], the agent's cell; action: int32, the action to execute;
     stay_reward: float, the high level's reward summed since it chose the direction
-    (``high_reward`` "sum" or "discounted"); stay_steps: int32, steps since then."""
+    (``high_reward`` "sum" or "discounted"); stay_steps: int32, steps since then; upper:
+    a :class:`~gridjax.agents.levels.Level` for each level above the high one, finest
+    first (none with two levels)."""
     high: Table
     low: Table
     direction: jax.Array
@@ -154,6 +165,7 @@ class HQState:
     action: jax.Array
     stay_reward: jax.Array
     stay_steps: jax.Array
+    upper: tuple = ()
 
 
 def low_states(feature_size: int, sees_goal: bool, absolute: bool,
@@ -166,6 +178,9 @@ def low_states(feature_size: int, sees_goal: bool, absolute: bool,
 
 @dataclasses.dataclass(frozen=True)
 class HierarchicalAgent:
+    """The static part of HQ. ``reduction`` and ``high``: the first high level's R and
+    table; ``upper_reductions`` and ``upper``: those of the levels above it, finest first
+    (none with two levels)."""
     height: int
     width: int
     reduction: int
@@ -182,14 +197,38 @@ class HierarchicalAgent:
     low_actions: str = "relative"
     clear_low_traces_on_block: bool = False
     detector: str = "patch"
+    upper_reductions: tuple = ()
+    upper: tuple = ()
+
+    @property
+    def reductions(self) -> tuple[int, ...]:
+        """Every high level's R, finest first."""
+        return (self.reduction, *self.upper_reductions)
 
     @property
     def reduced_shape(self) -> tuple[int, int]:
         return features.reduced_size(self.height, self.width, self.reduction)
 
-    def _block(self, cell):
-        block = features.reduce_state(cell, self.reduction)
-        return block[0] * self.reduced_shape[1] + block[1]
+    @property
+    def high_levels(self) -> Levels:
+        """The high levels' blocks and tables, finest first."""
+        return Levels(self.height, self.width, self.reductions, self._tables(),
+                      self.high_reward, self.redirect_on_collision)
+
+    def _tables(self) -> tuple[TabularQ, ...]:
+        return (self.high, *self.upper)
+
+    def _level_states(self, state: HQState) -> list[Level]:
+        """Every high level's state, finest first (the first one's moves are its steps)."""
+        return [Level(table=state.high, direction=state.direction,
+                      stay_reward=state.stay_reward, stay_steps=state.stay_steps,
+                      stay_moves=state.stay_steps), *state.upper]
+
+    def _with_level_states(self, state: HQState, levels: list[Level]) -> HQState:
+        first, *upper = levels
+        return state.replace(high=first.table, direction=first.direction,
+                             stay_reward=first.stay_reward, stay_steps=first.stay_steps,
+                             upper=tuple(upper))
 
     def _execute(self, low_action, direction):
         if self.low_actions == "absolute":
@@ -217,18 +256,45 @@ class HierarchicalAgent:
         return jnp.where(collided, rewards.collision,
                          jnp.where(better, rewards.better_block, along))
 
+    def _following_reward(self, k: int, rewards: LowReward, stays: list[Stay],
+                          levels: list[Level], old_cell, cell, goal):
+        """The low level's reward one level up, for high level ``k`` below the top: its
+        block move against the direction desired above it (:mod:`gridjax.agents.levels`);
+        0 while the level above is in the goal's block, where there is no way to point."""
+        high, stay, above = self.high_levels, stays[k], stays[k + 1]
+        following = self._low_reward(rewards, ~stay.moved & stay.blocked,
+                                     high.bonus(k + 1, stays, levels) > 0,
+                                     high.move(k, old_cell, cell), levels[k + 1].direction)
+        return jnp.where(above.old_block == high.block(goal, k + 1), 0, following)
+
     def init(self, env_state: EnvState) -> HQState:
+        zero = jnp.zeros((), jnp.result_type(float))
+        upper = tuple(Level(table=table.init(), direction=jnp.int32(0), stay_reward=zero,
+                            stay_steps=jnp.int32(0), stay_moves=jnp.int32(0))
+                      for table in self.upper)
         return HQState(high=self.high.init(), low=self.low.init(), direction=jnp.int32(0),
-                       position=env_state.position, action=jnp.int32(0),
-                       stay_reward=jnp.zeros((), jnp.result_type(float)),
-                       stay_steps=jnp.int32(0))
+                       position=env_state.position, action=jnp.int32(0), stay_reward=zero,
+                       stay_steps=jnp.int32(0), upper=upper)
 
     def start_episode(self, key, state: HQState, params: HQParams,
                       env_state: EnvState) -> HQState:
-        """StartTrial's HQ branch (A.2.5)."""
-        k_high, k_low = jax.random.split(key)
-        high = self.high.begin(k_high, state.high, params.high, self._block(env_state.position))
-        direction = high.action
+        """StartTrial's HQ branch (A.2.5): each high level chooses a direction in its block,
+        from the top down (a level's state holds the direction chosen above it); then the
+        low level."""
+        levels, tables = self._level_states(state), self._tables()
+        qs = (params.high, *params.upper)
+        *k_levels, k_low = jax.random.split(key, len(levels) + 1)
+        high, direction = self.high_levels, None
+        for k in reversed(range(len(levels))):
+            block = high.block(env_state.position, k)
+            table = tables[k].begin(k_levels[k], levels[k].table, qs[k],
+                                    high.state(k, block, direction))
+            direction = table.action
+            levels[k] = levels[k].replace(
+                table=table, direction=direction,
+                stay_reward=jnp.zeros_like(levels[k].stay_reward),
+                stay_steps=jnp.zeros_like(levels[k].stay_steps),
+                stay_moves=jnp.zeros_like(levels[k].stay_moves))
         low_state = self._low_state(env_state, direction, params.low)
         if self.first_action_north:
             low = self.low.begin(k_low, state.low, params.low, low_state, action=0)
@@ -236,41 +302,48 @@ class HierarchicalAgent:
         else:
             low = self.low.begin(k_low, state.low, params.low, low_state)
             action = self._execute(low.action, direction)
-        return HQState(high=high, low=low, direction=direction, position=env_state.position,
-                       action=action, stay_reward=jnp.zeros_like(state.stay_reward),
-                       stay_steps=jnp.zeros_like(state.stay_steps))
+        return self._with_level_states(
+            state.replace(low=low, position=env_state.position, action=action), levels)
 
     def step(self, key, state: HQState, params: HQParams, env_state: EnvState, reward,
              env_params: EnvParams, active=True) -> HQState:
-        """StepAgent's HQ branch (A.2.10); with ``active`` false the state comes back
-        unchanged."""
-        k_high, k_low = jax.random.split(key)
-        block, old_block = self._block(env_state.position), state.high.state
-        moved_block = block != old_block
+        """StepAgent's HQ branch (A.2.10): from the bottom up, which high levels choose a
+        direction anew at this step; from the top down, those learn and choose; then the
+        low level. With ``active`` false the state comes back unchanged."""
+        levels, tables = self._level_states(state), self._tables()
+        qs = (params.high, *params.upper)
+        *k_levels, k_low = jax.random.split(key, len(levels) + 1)
         collided = (env_state.position == state.position).all() & (
             state.action < NUM_ACTIONS)
-        reward = jnp.where(moved_block & (block == self._block(env_state.goal)),
-                           env_params.goal_reward, reward)
-        steps = state.stay_steps + 1
-        redirect = moved_block | ((params.redirect_after > 0)
-                                  & (steps >= params.redirect_after))
-        if self.redirect_on_collision:
-            redirect = redirect | collided
-        high_reward, discount, stay_reward = reward, None, state.stay_reward
-        if self.high_reward == "sum":
-            high_reward = stay_reward = state.stay_reward + reward
-        elif self.high_reward == "discounted":
-            gamma = params.high.gamma
-            high_reward = stay_reward = state.stay_reward + gamma ** (steps - 1) * reward
-            discount = gamma ** steps
-        high = self.high.learn(k_high, state.high, params.high, block, high_reward,
-                               active & redirect, discount)
-        direction = jnp.where(redirect, high.action, state.direction)
+        high, stays = self.high_levels, []
+        for k, level in enumerate(levels):
+            stays.append(high.stay(k, level, qs[k], params.redirect_after, env_state.position,
+                                   env_state.goal, reward, env_params.goal_reward, collided,
+                                   stays[-1] if stays else None))
+        keep = lambda new, old: jnp.where(active, new, old)
+        learnt, direction = list(levels), None
+        for k in reversed(range(len(levels))):
+            stay, level = stays[k], levels[k]
+            learnt_reward = stay.learnt
+            if k + 1 < len(levels):
+                learnt_reward = learnt_reward + self._following_reward(
+                    k, params.low_reward, stays, levels, state.position, env_state.position,
+                    env_state.goal)
+            table = tables[k].learn(k_levels[k], level.table, qs[k],
+                                    high.state(k, stay.block, direction),
+                                    learnt_reward, active & stay.redirect, stay.discount)
+            direction = jnp.where(stay.redirect, table.action, level.direction)
+            learnt[k] = Level(
+                table=table, direction=keep(direction, level.direction),
+                stay_reward=keep(jnp.where(stay.redirect, 0, stay.stay_reward),
+                                 level.stay_reward),
+                stay_steps=keep(jnp.where(stay.redirect, 0, stay.steps), level.stay_steps),
+                stay_moves=keep(jnp.where(stay.redirect, 0, stay.moves), level.stay_moves))
+        reward, moved_block = stays[0].reward, stays[0].moved
         if self.bonus_after_high_update:
             bonus = jnp.zeros_like(reward)
         else:
-            bonus = jnp.where(moved_block, self.high.row(state.high, block).max()
-                              - self.high.row(state.high, old_block).max(), 0)
+            bonus = high.bonus(0, stays, levels)
         if self.low_reward_as_coded:
             low_reward = (rounding.product(5, reward, self.low.rounded)
                           + (direction == state.low.action) + bonus)
@@ -283,24 +356,30 @@ class HierarchicalAgent:
         if self.clear_low_traces_on_block:
             low = low.replace(trace=traces.decay_or_clear(low.trace, False, 1.0,
                                                           active & moved_block))
-        keep = lambda new, old: jnp.where(active, new, old)
-        return HQState(high=high, low=low, direction=keep(direction, state.direction),
-                       position=keep(env_state.position, state.position),
-                       action=keep(self._execute(low.action, direction), state.action),
-                       stay_reward=keep(jnp.where(redirect, 0, stay_reward),
-                                        state.stay_reward),
-                       stay_steps=keep(jnp.where(redirect, 0, steps), state.stay_steps))
+        return self._with_level_states(state.replace(
+            low=low, position=keep(env_state.position, state.position),
+            action=keep(self._execute(low.action, direction), state.action)), learnt)
 
     def end_episode(self, state: HQState, params: HQParams) -> HQState:
         return state
 
     def flush(self, state: HQState) -> HQState:
-        return state.replace(high=self.high.flush(state.high), low=self.low.flush(state.low))
+        return state.replace(high=self.high.flush(state.high), low=self.low.flush(state.low),
+                             upper=tuple(level.replace(table=table.flush(level.table))
+                                         for table, level in zip(self.upper, state.upper)))
 
     def action(self, state: HQState) -> jax.Array:
         return state.action
 
-    def values(self, state: HQState) -> tuple[jax.Array, jax.Array]:
-        """(high-level Q as float[H/R, W/R, 4], low-level Q as float[low states, 4])."""
-        return (self.high.values(state.high).reshape(*self.reduced_shape, NUM_ACTIONS),
+    def values(self, state: HQState) -> tuple[jax.Array, ...]:
+        """Each high level's Q, finest first, then the low level's as float[low states, 4]:
+        with two levels (high as float[H/R, W/R, 4], low); see
+        :meth:`~gridjax.agents.levels.Levels.values` for more."""
+        return (*self.high_levels.values(self._level_states(state)),
                 self.low.values(state.low))
+
+    def greedy_values(self, state: HQState) -> jax.Array:
+        """The first high level's Q as float[H/R, W/R, 4], each block's row read under the
+        direction the levels above choose greedily there (with two levels, its Q)."""
+        high = self.high_levels
+        return high.greedy_values(high.values(self._level_states(state)))

@@ -7,7 +7,8 @@ per cell the value of its greedy action and that action.
 - "feature": Q of the patch each cell shows (§4.2), or of its class with the MLP detector,
   max and argmax;
 - "hierarchical": the high level's Q on the grid reduced by R (§4.3), max and argmax: one
-  value and one desired direction per block.
+  value and one desired direction per block (with more levels, the finest high level's,
+  under the directions the levels above choose greedily there).
 
 Ties go to the lowest action, as the agents break them.
 """
@@ -48,8 +49,7 @@ def greedy_map(agent, state, grid) -> GreedyMap:
     if agent.name in ("qlambda", "forgetting"):
         return _greedy(learner.values(state), learner.table.minimise)
     if agent.name == "hierarchical":
-        high, _ = learner.values(state)
-        return _greedy(high, learner.high.minimise)
+        return _greedy(learner.greedy_values(state), learner.high.minimise)
     cells = jnp.stack(jnp.indices((height, width)), axis=-1).reshape(-1, 2)
     if agent.name == "penalty_value":
         actions = jax.vmap(lambda cell: learner.greedy_action(state.values, grid, cell))(cells)
