@@ -1,14 +1,17 @@
 """The environment alone, as a user importing gridjax as a backend runs it: ``ENVS``
 environments × ``STEPS`` uniformly random actions in one jitted ``lax.scan`` of the vmapped
-``step`` (auto-reset included), in one process, beside gymnax's FourRooms (and Navix's or
-Jumanji's gridworlds when they are installed) stepped the same way. Each scan sums the
-rewards and observations it sees, so that nothing is left out by the compiler.
+``step`` (auto-reset included), in one process, beside gymnax's FourRooms stepped the same
+way when gymnax is installed (the ``bench`` extra). Each scan sums the rewards and
+observations it sees, so that nothing is left out by the compiler. The resets (a random map
+drawn for each environment, where one is not given) are timed apart: ``steps_per_s`` is the
+scan's, ``with_reset_steps_per_s`` counts them in.
 
     python benchmarks/throughput.py --workload ENV
 """
 
 from __future__ import annotations
 
+import resource
 import statistics
 import time
 
@@ -36,13 +39,10 @@ FOUR_ROOMS = """
 
 
 def _rollout(reset, step):
-    """A jitted function of a key: ``ENVS`` resets, then ``STEPS`` vmapped steps."""
+    """Jitted functions of a key: ``ENVS`` resets; ``STEPS`` vmapped steps from them."""
     import jax
 
-    def run(key):
-        k_reset, k_steps = jax.random.split(key)
-        _, state = jax.vmap(reset)(jax.random.split(k_reset, ENVS))
-
+    def run(state, key):
         def body(carry, key):
             state, total = carry
             k_action, k_step = jax.random.split(key)
@@ -51,24 +51,44 @@ def _rollout(reset, step):
                                                    actions)
             return (state, total + reward.sum() + obs.sum()), None
 
-        (_, total), _ = jax.lax.scan(body, (state, 0.0), jax.random.split(k_steps, STEPS))
+        (_, total), _ = jax.lax.scan(body, (state, 0.0), jax.random.split(key, STEPS))
         return total
 
-    return jax.jit(run)
+    return (jax.jit(lambda key: jax.vmap(reset)(jax.random.split(key, ENVS))[1]),
+            jax.jit(run))
 
 
-def _rate(run) -> float:
-    """Steps per second of ``run``: the median of ``REPEATS`` timed calls after one that
-    compiles."""
+def _cpu_seconds() -> float:
+    usage = resource.getrusage(resource.RUSAGE_SELF)
+    return usage.ru_utime + usage.ru_stime
+
+
+def _timed(function, *args):
+    """Medians of wall and process CPU seconds of ``REPEATS`` calls after one that compiles."""
     import jax
 
-    jax.block_until_ready(run(jax.random.key(0)))
-    seconds = []
-    for repeat in range(REPEATS):
-        started = time.perf_counter()
-        jax.block_until_ready(run(jax.random.key(repeat + 1)))
-        seconds.append(time.perf_counter() - started)
-    return ENVS * STEPS / statistics.median(seconds)
+    jax.block_until_ready(function(*args))
+    walls, cpus = [], []
+    for _ in range(REPEATS):
+        wall, cpu = time.perf_counter(), _cpu_seconds()
+        jax.block_until_ready(function(*args))
+        walls.append(time.perf_counter() - wall)
+        cpus.append(_cpu_seconds() - cpu)
+    return statistics.median(walls), statistics.median(cpus)
+
+
+def _figures(reset, step) -> dict:
+    """Steps per second of the scan (wall and process CPU), the resets' seconds, and the
+    rate with the resets counted in."""
+    import jax
+
+    reset, run = _rollout(reset, step)
+    key = jax.random.key(1)
+    reset_s, _ = _timed(reset, key)
+    wall, cpu = _timed(run, reset(key), jax.random.key(2))
+    return {"steps_per_s": round(ENVS * STEPS / wall, 1),
+            "steps_per_cpu_s": round(ENVS * STEPS / cpu, 1), "reset_s": round(reset_s, 4),
+            "with_reset_steps_per_s": round(ENVS * STEPS / (wall + reset_s), 1)}
 
 
 def _gridjax_cases():
@@ -98,7 +118,7 @@ def _gridjax_cases():
 
 
 def _other_cases():
-    """gymnax's FourRooms, and Navix's and Jumanji's gridworlds, those importable."""
+    """gymnax's FourRooms when gymnax is importable (Navix and Jumanji are not measured)."""
     cases = {}
     try:
         import gymnax
@@ -117,7 +137,7 @@ def run() -> dict:
 
     rows = []
     for name, (reset, step) in {**_gridjax_cases(), **_other_cases()}.items():
-        rows.append({"env": name, "steps_per_s": round(_rate(_rollout(reset, step)), 1)})
+        rows.append({"env": name, **_figures(reset, step)})
         print(rows[-1], flush=True)
     return {"workload": "ENV", "envs": ENVS, "steps": STEPS, "jax": jax.__version__,
             "rows": rows}

@@ -14,7 +14,9 @@ slowest trial).
 Each workload runs in a fresh process (so its peak memory is its own) as a sweep through
 :func:`gridjax.sweep.run`, and reports useful agent-steps/s (steps the agents took / run
 seconds, compile seconds apart), lane utilisation (useful lane-steps / lane-steps computed)
-and peak resident memory. ``ENV`` is the environment alone (:mod:`environment`). With
+and peak resident memory. ``ENV`` is the environment alone (:mod:`environment`),
+``ENV-small-loops`` the same in a process whose XLA emits small loops as one kernel, as the
+sweep's workers do (:data:`gridjax.pool.compiler.SMALL_LOOPS_FLAG`). With
 ``--yardstick``, the C loop of :mod:`yardstick` runs before and after the workloads and every
 rate is also given as a ratio to it (``yardstick_ratio``).
 """
@@ -23,6 +25,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import platform
 import resource
 import subprocess
@@ -33,7 +36,7 @@ from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT / "benchmarks"))
-WORKLOADS = ("W1", "W2", "W3", "W4", "W5", "reference", "lock-step", "ENV")
+WORKLOADS = ("W1", "W2", "W3", "W4", "W5", "reference", "lock-step", "ENV", "ENV-small-loops")
 QL = {"name": "qlambda", "variant": "thesis"}
 
 
@@ -183,8 +186,8 @@ def _in_subprocess(args: list[str]) -> dict:
 def main(argv=None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--workload", choices=WORKLOADS, help="run this one alone")
-    parser.add_argument("--only", nargs="+", choices=WORKLOADS, default=WORKLOADS[:-1],
-                        help="the workloads of a whole run (default: all but ENV)")
+    parser.add_argument("--only", nargs="+", choices=WORKLOADS, default=WORKLOADS[:-2],
+                        help="the workloads of a whole run (default: all but ENV's)")
     parser.add_argument("--scale", type=float, default=1.0,
                         help="multiply every trial count by this (default 1)")
     parser.add_argument("--scale-of", action="append", default=[], metavar="NAME=FACTOR",
@@ -198,10 +201,16 @@ def main(argv=None) -> int:
     parser.add_argument("--json", help="write the figures as JSON to this file")
     args = parser.parse_args(argv)
     if args.workload:
-        if args.workload == "ENV":
+        if args.workload.startswith("ENV"):
             import environment
 
-            figures = environment.run()
+            if args.workload == "ENV-small-loops":  # before JAX starts its backend
+                from gridjax.pool import compiler
+
+                os.environ["XLA_FLAGS"] = compiler.with_small_loops(
+                    os.environ.get("XLA_FLAGS", ""))
+            figures = environment.run() | {"workload": args.workload,
+                                           "xla_flags": os.environ.get("XLA_FLAGS", "")}
         elif args.workload == "reference":
             figures = run_reference(max(2, round(10 * args.scale)))
         elif args.workload == "lock-step":

@@ -24,7 +24,11 @@ with :meth:`GridWorld.start_episode` (StartTrial): on a static map the agent is 
 cell drawn uniformly (or, with none, on a uniformly drawn empty cell); on a dynamic one
 (``dynamic_period`` > 0) the obstacles are first redrawn, with the trial's start and goal,
 before every ``dynamic_period``-th episode (counted from 1, so period 1 redraws before every
-episode). ``step`` starts the next episode by itself when one ends (gymnax's auto-reset).
+episode). ``step`` starts the next episode by itself when one ends (gymnax's auto-reset). Under
+``vmap`` only the environments whose episode ended pay for it: their episode starts are made
+one after another (:func:`_restart_ended`), where a plain batched start would draw a start
+cell, and on a dynamic map a new map, for every environment at every step (benchmarks/
+RESULTS.md item 72).
 """
 
 from __future__ import annotations
@@ -32,6 +36,7 @@ from __future__ import annotations
 import chex
 import jax
 import jax.numpy as jnp
+from jax.custom_batching import custom_vmap
 
 from gridjax import features, maps, spaces
 from gridjax.maps import MOVES, NUM_ACTIONS
@@ -119,6 +124,62 @@ def may_be_dynamic(params: EnvParams) -> bool:
 OBSERVATIONS = ("position", "patch", "onehot")
 """What an observation holds (see the module's docstring)."""
 
+_RESTART_WIDTH = 1
+"""Episode starts made at once by a batched :meth:`GridWorld.step`: one, so that a map drawn
+for an ended episode is drawn alone (item 72)."""
+
+
+def _restart_ended(start, key, state, params, ended, width: int = _RESTART_WIDTH):
+    """``start(key, state, params, active)`` for the lanes of a batch where ``ended``, the
+    others unchanged: the same as ``vmap`` of ``start(key, state, params, ended)``, but the
+    ended lanes are gathered ``width`` at a time and started alone, so a step of a thousand
+    environments in which one episode ended starts one episode, not a thousand (``start``
+    gets ``active`` false in the places of a gathering that no ended lane fills). Every
+    argument but ``start`` has a leading batch axis."""
+    lanes = ended.shape[0]
+
+    def more(carry):
+        return carry[1].any()
+
+    def restart_some(carry):
+        state, left = carry
+        picked = jnp.nonzero(left, size=width, fill_value=lanes)[0]
+        take = lambda x: x[jnp.minimum(picked, lanes - 1)]
+        started = jax.vmap(start)(take(key), jax.tree_util.tree_map(take, state),
+                                  jax.tree_util.tree_map(take, params), picked < lanes)
+        put = lambda whole, part: whole.at[picked].set(part, mode="drop")
+        return (jax.tree_util.tree_map(put, state, started),
+                left.at[picked].set(False, mode="drop"))
+
+    return jax.lax.while_loop(more, restart_some, (state, ended))[0]
+
+
+def _start_where_ended(start_episode, key, state: EnvState, params: EnvParams, ended):
+    """``start_episode(key, state, params, active=ended)``, batched by
+    :func:`_restart_ended`. ``custom_vmap`` sees flat lists of leaves: it pairs its
+    arguments with flags, and an ``EnvParams`` of flags would fail its own checks."""
+    state_leaves, state_tree = jax.tree_util.tree_flatten(state)
+    params_leaves, params_tree = jax.tree_util.tree_flatten(params)
+    params_leaves = [jnp.asarray(leaf) for leaf in params_leaves]
+
+    def start(key, state_leaves, params_leaves, active):
+        return jax.tree_util.tree_leaves(start_episode(
+            key, state_tree.unflatten(state_leaves), params_tree.unflatten(params_leaves),
+            active=active))
+
+    @custom_vmap
+    def start_if_ended(key, state_leaves, params_leaves, ended):
+        return start(key, state_leaves, params_leaves, active=ended)
+
+    @start_if_ended.def_vmap
+    def batched(axis_size, in_batched, *args):
+        along = lambda x, batched: x if batched else jnp.broadcast_to(
+            x, (axis_size,) + jnp.shape(x))
+        args = jax.tree_util.tree_map(along, args, tuple(in_batched))
+        return _restart_ended(start, *args), [True] * len(state_leaves)
+
+    return state_tree.unflatten(start_if_ended(key, state_leaves, params_leaves, ended))
+
 
 class GridWorld:
     """A ``height`` × ``width`` gridworld; the sizes, the map generator (``"blob"``, the
@@ -173,10 +234,10 @@ class GridWorld:
         if self.observation == "patch":
             return features.patch(state.grid, state.position, features.CENTRED,
                                   self.patch_size).astype(jnp.float32)
-        rows, cols = jnp.indices((self.height, self.width))
-        agent = (rows == state.position[0]) & (cols == state.position[1])
-        return jnp.stack([state.grid == maps.OBSTACLE, state.grid == maps.GOAL, agent],
-                         axis=-1).astype(jnp.float32)
+        channel = lambda code: (state.grid == code).astype(jnp.float32)
+        agent = jnp.zeros((self.height, self.width), jnp.float32).at[
+            state.position[0], state.position[1]].set(1)  # not a compare with every cell (item 72)
+        return jnp.stack([channel(maps.OBSTACLE), channel(maps.GOAL), agent], axis=-1)
 
     def _sample(self, key, params: EnvParams, start, goal, active) -> maps.MapSample:
         return maps.sample_map(key, self.height, self.width, params.density, start, goal,
@@ -295,6 +356,7 @@ class GridWorld:
         """
         params = self.default_params if params is None else params
         final_obs, state, reward, terminated, truncated = self.step_env(state, action, params)
-        state = self.start_episode(key, state, params, active=terminated | truncated)
+        state = _start_where_ended(self.start_episode, key, state, params,
+                                   terminated | truncated)
         return self.observe(state), state, reward, terminated, truncated, {
             "final_observation": final_obs}

@@ -205,3 +205,37 @@ def test_a_density_that_leaves_no_path_is_refused_at_reset():
     env = GridWorld(8, 8, max_attempts=3)
     with pytest.raises(ValueError, match=r"density: 1 leaves no path .* in 3 attempts"):
         env.reset(jax.random.key(0), PARAMS.replace(density=1.0))
+
+
+def test_a_batched_step_starts_the_ended_episodes_as_one_environment_does():
+    """vmap(step), which starts only the ended episodes, lane by lane, against step of one
+    environment at a time (``lax.map``: a plain ``start_episode(active=ended)``), on a
+    dynamic map (period 1), params shared or batched, and vmap of vmap."""
+    env, lanes, steps = GridWorld(6, 6, generator="iid"), 6, 10
+    keys = jax.random.split(jax.random.key(11), (steps, lanes))
+    actions = jax.random.randint(jax.random.key(12), (steps, lanes), 0, 4)
+    halves = lambda tree: jax.tree_util.tree_map(
+        lambda x: x.reshape((2, lanes // 2) + x.shape[1:]), tree)
+
+    @jax.jit
+    def every_way(keys, state, actions, params):
+        one_at_a_time = jax.lax.map(lambda a: env.step(*a, params), (keys, state, actions))
+        many = jax.tree_util.tree_map(lambda x: jnp.broadcast_to(x, (lanes,) + x.shape),
+                                      params)
+        vmapped = jax.vmap(env.step, in_axes=(0, 0, 0, None))
+        return one_at_a_time, (
+            vmapped(keys, state, actions, params), jax.vmap(env.step)(keys, state, actions, many),
+            jax.tree_util.tree_map(lambda x: x.reshape((lanes,) + x.shape[2:]), jax.vmap(
+                vmapped, in_axes=(0, 0, 0, None))(*halves((keys, state, actions)), params)))
+
+    params = jax.tree_util.tree_map(jnp.asarray, PARAMS.replace(max_steps=3, dynamic_period=1))
+    _, state = jax.vmap(env.reset, in_axes=(0, None))(
+        jax.random.split(jax.random.key(13), lanes), params)
+    ended = 0
+    for t in range(steps):
+        expected, batched = every_way(keys[t], state, actions[t], params)
+        for got in batched:
+            chex.assert_trees_all_equal(got, expected)
+        state = expected[1]
+        ended += int((expected[3] | expected[4]).sum())
+    assert 0 < ended < steps * lanes  # some lanes ended at some steps, not all
