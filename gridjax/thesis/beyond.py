@@ -52,6 +52,12 @@ class Question:
 
 
 QUESTIONS = (
+    Question("detector", "Does the MLP feature detector (16 states) learn faster than the "
+             "512-state patch, as the feature agent alone (§4.2)?", "fb-patch", ("fb-mlp",)),
+    Question("detector", "Does the MLP feature detector learn faster than the patch as the "
+             "hierarchical agent's low level (§4.4)?", "hq-patch", ("hq-mlp",)),
+    Question("levels", "Does a three-level hierarchical agent beat two levels at 128×128 "
+             "(§7.5)?", "hq-two-levels", ("hq-three-levels",)),
     Question("forgetting", "Does trace-based forgetting beat FQ's rule in dynamic maps "
              "(Figure 6.4's set-up)?", "fq-episode", ("fq-trace-458", "fq-trace-4603")),
 )
@@ -127,7 +133,8 @@ def _markdown(out: Path, questions) -> str:
         "trial for trial, by average time to completion (steps per episode over every "
         "episode of a trial). Improvement is 1 − candidate's / baseline's time, with a 95 % "
         "interval from resampling the trials in pairs; a verdict is *faster* or *slower* "
-        "where that interval excludes 0.")]
+        "where that interval excludes 0. Each interval is for its point alone: among 20 "
+        "points where two agents are equal, one is expected to exclude 0 by chance.")]
     for question in questions:
         directory = out / question.experiment
         parts.append(f"### {question.text}")
