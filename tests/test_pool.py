@@ -24,11 +24,10 @@ def jobs(n: int, seed: int = 0) -> pool.Jobs:
     """n jobs on 8x8 maps, with parameters that differ from job to job."""
     keys = jax.random.split(jax.random.key(seed), n)
     grids = jax.jit(jax.vmap(lambda k: maps.random_map(k, 8, 8, 0.2)))(keys)
-    alpha = jnp.linspace(0.1, 0.9, n)
-    agent_params = AGENT.params.replace(alpha=alpha, lam=jnp.full(n, 0.5),
-                                        gamma=jnp.full(n, 0.9), epsilon=jnp.full(n, 0.1),
-                                        mu=jnp.full(n, 1.0))
-    env_params = jax.tree_util.tree_map(lambda x: jnp.broadcast_to(x, (n,)), PARAMS)
+    per_job = lambda tree: jax.tree_util.tree_map(lambda x: jnp.broadcast_to(x, (n,)), tree)
+    agent_params = per_job(AGENT.params.replace(lam=0.5, gamma=0.9, epsilon=0.1, mu=1.0))
+    agent_params = agent_params.replace(alpha=jnp.linspace(0.1, 0.9, n))
+    env_params = per_job(PARAMS)
     return pool.Jobs(jax.random.split(jax.random.key(seed + 1), n), agent_params,
                      env_params, grids)
 
