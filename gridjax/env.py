@@ -28,7 +28,7 @@ episode). ``step`` starts the next episode by itself when one ends (gymnax's aut
 ``vmap`` only the environments whose episode ended pay for it: their episode starts are made
 one after another (:func:`_restart_ended`), where a plain batched start would draw a start
 cell, and on a dynamic map a new map, for every environment at every step (benchmarks/
-RESULTS.md item 72).
+RESULTS.md item 73).
 """
 
 from __future__ import annotations
@@ -126,7 +126,7 @@ OBSERVATIONS = ("position", "patch", "onehot")
 
 _RESTART_WIDTH = 1
 """Episode starts made at once by a batched :meth:`GridWorld.step`: one, so that a map drawn
-for an ended episode is drawn alone (item 72)."""
+for an ended episode is drawn alone (item 73)."""
 
 
 def _restart_ended(start, key, state, params, ended, width: int = _RESTART_WIDTH):
@@ -236,7 +236,7 @@ class GridWorld:
                                   self.patch_size).astype(jnp.float32)
         channel = lambda code: (state.grid == code).astype(jnp.float32)
         agent = jnp.zeros((self.height, self.width), jnp.float32).at[
-            state.position[0], state.position[1]].set(1)  # not a compare with every cell (item 72)
+            state.position[0], state.position[1]].set(1)  # not a compare with every cell (item 74)
         return jnp.stack([channel(maps.OBSTACLE), channel(maps.GOAL), agent], axis=-1)
 
     def _sample(self, key, params: EnvParams, start, goal, active) -> maps.MapSample:
