@@ -82,11 +82,11 @@ def test_two_levels_are_the_agent_before_levels_step_for_step(golden, name):
 # --------------------------------------------------- three levels on a corridor, by hand
 
 CORRIDOR = maps.parse("""
-    S.......
-    .......G
+    S...........
+    ...........G
 """)
-"""Reductions (2, 4): the first high level's blocks are columns 0-1, 2-3, 4-5, 6-7, the
-top level's 0-3 and 4-7; the goal lies in the last block of each."""
+"""Reductions (2, 4): the first high level's blocks are columns 0-1, 2-3, ..., 10-11, the
+top level's 0-3, 4-7, 8-11; the goal lies in the last block of each."""
 ALPHA, GAMMA = 0.5, 0.9
 EAST = 1
 CORRIDOR_ENV = EnvParams(obstacle_penalty=-5.0, step_penalty=-1.0, goal_reward=1000.0,
@@ -104,37 +104,40 @@ def three_levels(**kwargs):
 
 def test_each_level_learns_on_its_own_block_transitions():
     """East along the corridor from (0, 0) with every level preferring East (Q 1; the top
-    level 2 in its second block). The first high level (state: block, direction above)
-    learns at columns 2, 4, 6: a step (−1) plus §4.3.2's +10 along the top's East; −1 plus
-    the better-block +15 as the top level enters a block of value 2 > 1; the goal reward
-    in the goal's block, with no direction to follow in the top's goal block. The top
-    level learns once, at column 4: the goal reward, its new block holding the goal."""
+    level's 1, 2, 3 in its blocks). The first high level (state: block, direction above)
+    learns at columns 2, 4, ..., 10: a step (−1) plus §4.3.2's +10 along the top's East;
+    −1 plus the better-block +15 as the top enters a block of value 2 > 1; a step alone
+    as the top enters the goal's block, and the goal reward in the goal's block inside
+    it. The top level learns at columns 4 (a step, from its next block's value) and 8
+    (the goal reward as the end of its task, no value of the block reached), and chooses
+    nothing in the goal's block."""
     agent, learner = three_levels()
     _, env_state = GridWorld(*CORRIDOR.shape).reset(jax.random.key(0), CORRIDOR_ENV,
                                                      CORRIDOR)
     state = learner.init(env_state)
-    first = np.zeros((4 * 4, 4))
-    first[:, EAST] = 1.0  # state = block + 4 · direction above
-    top = np.zeros((2, 4))
-    top[:, EAST] = 1.0, 2.0
+    first = np.zeros((6 * 4, 4))
+    first[:, EAST] = 1.0  # state = block + 6 · direction above
+    top = np.zeros((3, 4))
+    top[:, EAST] = 1.0, 2.0, 3.0
     state = state.replace(high=state.high.replace(q=jnp.asarray(first.ravel(), float)),
                           upper=(state.upper[0].replace(table=state.upper[0].table.replace(
                               q=jnp.asarray(top.ravel(), float))),))
     state = jax.jit(learner.start_episode)(jax.random.key(1), state, agent.params, env_state)
     assert int(state.direction) == int(state.upper[0].direction) == EAST
     step = jax.jit(learner.step)
-    for column in range(1, 7):
+    for column in range(1, 11):
         env_state = env_state.replace(position=jnp.asarray([0, column], jnp.int32))
         state = step(jax.random.key(1 + column), state, agent.params, env_state,
                      jnp.asarray(-1.0, float), CORRIDOR_ENV)
     first_q, top_q, _ = learner.values(state)
-    first[0 + 4 * EAST, EAST] += ALPHA * (-1 + 10 + GAMMA * 1 - 1)
-    first[1 + 4 * EAST, EAST] += ALPHA * (-1 + 15 + GAMMA * 1 - 1)
-    first[2 + 4 * EAST, EAST] += ALPHA * (1000 + GAMMA * 1 - 1)
-    top[0, EAST] += ALPHA * (1000 + GAMMA * 2 - 1)
-    np.testing.assert_allclose(np.asarray(first_q).reshape(16, 4), first, rtol=1e-6)
-    np.testing.assert_allclose(np.asarray(top_q).reshape(2, 4), top, rtol=1e-6)
-    assert int(state.high.state) == 3 + 4 * EAST and int(state.upper[0].table.state) == 1
+    learnt = {0: -1 + 10, 1: -1 + 15, 2: -1 + 10, 3: -1, 4: 1000}  # block: its reward
+    for block, reward in learnt.items():
+        first[block + 6 * EAST, EAST] += ALPHA * (reward + GAMMA * 1 - 1)
+    top[0, EAST] += ALPHA * (-1 + GAMMA * 2 - 1)
+    top[1, EAST] += ALPHA * (1000 - 2)
+    np.testing.assert_allclose(np.asarray(first_q).reshape(24, 4), first, rtol=1e-6)
+    np.testing.assert_allclose(np.asarray(top_q).reshape(3, 4), top, rtol=1e-6)
+    assert int(state.high.state) == 5 + 6 * EAST and int(state.upper[0].table.state) == 2
     assert int(state.stay_steps) == 0 and int(state.upper[0].stay_moves) == 1
     assert int(state.upper[0].stay_steps) == 2
     greedy = np.asarray(learner.greedy_values(state))  # every block under the top's East
@@ -152,7 +155,7 @@ def test_three_levels_compile_once_for_traced_parameters_under_vmap_and_jit():
     def batch(params, keys):
         def one(params, key):
             state = learner.start_episode(key, learner.init(env_state), params, env_state)
-            moved = env_state.replace(position=jnp.asarray([0, 2], jnp.int32))
+            moved = env_state.replace(position=jnp.asarray([0, 4], jnp.int32))
             state = learner.step(key, state, params, moved, jnp.float32(-1.0), CORRIDOR_ENV)
             return state.high.q, state.upper[0].table.q
         return jax.vmap(one)(params, keys)
@@ -163,7 +166,7 @@ def test_three_levels_compile_once_for_traced_parameters_under_vmap_and_jit():
                 for a, k in zip(alphas, (0, 4))]
         stacked = jax.tree_util.tree_map(lambda *x: jnp.stack(x), *made)
         first, top = batch(stacked, keys)
-        assert first.shape == (2, 16 * 4) and top.shape == (2, 2 * 4)
+        assert first.shape == (2, 24 * 4) and top.shape == (2, 3 * 4)
     raw = dict(name="x", trials=1, episodes=1, env=dict(size=50), agent=dict(
         name="hierarchical", variant="reported", reductions=[5, 25]),
         grid={"agent.upper.alpha": [0.1, 0.7]})

@@ -135,8 +135,9 @@ class Agent:
             return PenaltyValueAgent(height, width, init_values=o["init_values"],
                                      rounding=rounds_products(o["rounding"], self.variant))
 
-        def table(n_states, capacity, **kwargs):
-            return TabularQ(n_states, keep_traces_between_episodes=o[
+        def table(n_states, capacity, listed=True, **kwargs):
+            """A learner's table; ``listed``: of a level the listing has (its quirks)."""
+            return TabularQ(n_states, keep_traces_between_episodes=listed and o[
                 "keep_traces_between_episodes"], trace="dense" if o["trace"] == "dense"
                 else "sparse", capacity=capacity,
                 rounding=rounds_products(o["rounding"], self.variant), **kwargs)
@@ -159,7 +160,8 @@ class Agent:
             height, width, o["reduction"], o["feature_size"],
             high=table(states[0], self.capacities[0]), low=low,
             upper_reductions=o["reductions"][1:],
-            upper=tuple(map(table, states[1:], self.capacities[1:-1])),
+            upper=tuple(table(n, capacity, listed=False)
+                        for n, capacity in zip(states[1:], self.capacities[1:-1])),
             **{name: o[name] for name in ("no_wrap_around", "first_action_north", "detector",
                                           "low_reward_as_coded", "bonus_after_high_update",
                                           *HQ_OPTIONS)})

@@ -260,12 +260,14 @@ class HierarchicalAgent:
                           levels: list[Level], old_cell, cell, goal):
         """The low level's reward one level up, for high level ``k`` below the top: its
         block move against the direction desired above it (:mod:`gridjax.agents.levels`);
-        0 while the level above is in the goal's block, where there is no way to point."""
+        0 for a move of the level above into or out of the goal's block, or within it."""
         high, stay, above = self.high_levels, stays[k], stays[k + 1]
         following = self._low_reward(rewards, ~stay.moved & stay.blocked,
                                      high.bonus(k + 1, stays, levels) > 0,
                                      high.move(k, old_cell, cell), levels[k + 1].direction)
-        return jnp.where(above.old_block == high.block(goal, k + 1), 0, following)
+        goal_above = high.block(goal, k + 1)
+        return jnp.where((above.old_block == goal_above) | (above.block == goal_above), 0,
+                         following)
 
     def init(self, env_state: EnvState) -> HQState:
         zero = jnp.zeros((), jnp.result_type(float))

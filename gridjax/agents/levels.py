@@ -23,10 +23,21 @@ k ≥ 2 chooses the desired direction of level k − 1:
   direction above (``forward``, ``backward``, ``sideways``), ``collision`` for a choice in
   place after a blocked move below (a cell collision for the first level, a choice in place
   for the others; after a timeout it is a no-move), ``better_block`` on entering a block of
-  the level above of higher value (read before that level learns); none while the level
-  above is in the goal's block, where it has no way to point. So a middle level serves the
+  the level above of higher value (read before that level learns); none for a move into
+  or out of the goal's block of the level above or within it, where the level above has
+  no way to point (and a bonus for entering it, with nothing to pay for leaving, would pay
+  for going in and out). So a middle level serves the
   level above as the low level serves the high level, and still learns where the goal is,
   which the top level cannot see inside the goal's block.
+- the goal's block: an episode does not end there for a level above the first, so its
+  arrival there is the end of its task, learnt as the goal reward alone (no value of the
+  next block: entering again cannot pay twice), and it chooses nothing there until it
+  leaves (the level below seeks the goal alone). The first level is the two-level agent's
+  high level, whose episode ends in its goal block (``termination="goal_block"``).
+- traces: the levels the listing lacks clear theirs at each episode start, whatever
+  ``keep_traces_between_episodes`` (quirk 1, the listing's two levels') says: a coarse
+  level takes few steps in an episode, so a trace kept over episodes would credit the
+  goal reward to the choices of earlier ones.
 - parameters: each added level's α, λ, γ, ε (``HQParams.upper``) are the high level's
   unless given.
 The listing's quirks belong to the two levels it has (the low level and the first high
@@ -123,12 +134,15 @@ class Levels:
         by a collision; a level above steps when the level below chooses (``below``),
         blocked when that choice was made in place. A level chooses anew on a new block,
         after ``redirect_after`` steps (0: never), and the first also on a collision with
-        ``redirect_on_collision``."""
+        ``redirect_on_collision``; a level above the first learns its arrival in the goal's
+        block as the end of its task (no value of the next block) and chooses nothing
+        there until it leaves."""
         block, old_block = self.block(cell, k), level.table.state
         if k + 1 < len(self.reductions):
             old_block = old_block % math.prod(self.shape(k))
-        moved = block != old_block
-        reward = jnp.where(moved & (block == self.block(goal, k)), goal_reward, reward)
+        moved, goal_block = block != old_block, self.block(goal, k)
+        arrived = moved & (block == goal_block)
+        reward = jnp.where(arrived, goal_reward, reward)
         steps = level.stay_steps + 1
         if below is None:
             blocked, moves = collided, steps
@@ -144,6 +158,9 @@ class Levels:
             gamma = q.gamma
             learnt = stay_reward = level.stay_reward + gamma ** (steps - 1) * reward
             discount = gamma ** steps
+        if k > 0:  # a level the listing lacks: its goal block ends its task
+            redirect = redirect & (moved | (old_block != goal_block))
+            discount = jnp.where(arrived, 0.0, q.gamma if discount is None else discount)
         return Stay(block, old_block, moved, blocked, redirect, reward, learnt, stay_reward,
                     steps, moves, discount)
 
