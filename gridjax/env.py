@@ -160,7 +160,10 @@ def _start_where_ended(start_episode, key, state: EnvState, params: EnvParams, e
     arguments with flags, and an ``EnvParams`` of flags would fail its own checks."""
     state_leaves, state_tree = jax.tree_util.tree_flatten(state)
     params_leaves, params_tree = jax.tree_util.tree_flatten(params)
-    params_leaves = [jnp.asarray(leaf) for leaf in params_leaves]
+    # no derivative flows through an episode start (its state is integers), and none may
+    # reach custom_vmap, which has no reverse-mode rule: so grad of a rollout still works
+    params_leaves = [jax.lax.stop_gradient(jnp.asarray(leaf)) for leaf in params_leaves]
+    state_leaves = [jax.lax.stop_gradient(leaf) for leaf in state_leaves]
 
     def start(key, state_leaves, params_leaves, active):
         return jax.tree_util.tree_leaves(start_episode(

@@ -239,3 +239,21 @@ def test_a_batched_step_starts_the_ended_episodes_as_one_environment_does():
         state = expected[1]
         ended += int((expected[3] | expected[4]).sum())
     assert 0 < ended < steps * lanes  # some lanes ended at some steps, not all
+
+
+def test_a_batched_step_can_be_differentiated_in_its_rewards():
+    """grad through vmap(step) (whose episode starts have no reverse-mode rule of their own)
+    counts the steps that paid the step penalty."""
+    env = GridWorld(*MAP.shape, generator="iid")
+    keys = jax.random.split(jax.random.key(14), 4)
+    _, state = jax.vmap(env.reset, in_axes=(0, None, None))(keys, PARAMS, MAP)
+    state = state.replace(position=jnp.array([[0, 0], [0, 0], [3, 4], [2, 3]]))
+
+    def rewards(penalty):
+        params = PARAMS.replace(step_penalty=penalty, max_steps=1)
+        return jax.vmap(env.step, in_axes=(0, 0, 0, None))(keys, state, jnp.arange(4),
+                                                           params)[2].sum()
+
+    # North and East from (0, 0): blocked, then a step; South from (3, 4): off the grid;
+    # West from (2, 3) onto the goal
+    assert float(jax.grad(rewards)(-1.0)) == 1.0
