@@ -125,6 +125,13 @@ def _keep_compiled(cache_dir=None) -> None:
         jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.2)
 
 
+def _workers_argument(parser) -> None:
+    """``--workers``: how many worker processes a command's sweeps run in."""
+    parser.add_argument("--workers", type=int, help="worker processes, one core each "
+                                                    "(default: one per core; 0: run in this "
+                                                    "process)")
+
+
 def _executor_arguments(parser) -> None:
     """Where a command's sweep chunks run: ``--executor``, ``--address``,
     ``--gpus-per-task``, ``--cache-dir``."""
@@ -377,8 +384,7 @@ def build_parser() -> argparse.ArgumentParser:
     run.add_argument("config", nargs="+", help="sweep config files (TOML)")
     run.add_argument("--out", help="results directory (default results/<name>)")
     run.add_argument("--lanes", type=int, default=128, help="lanes per batch (default 128)")
-    run.add_argument("--workers", type=int, help="worker processes, one core each (default: "
-                                                 "one per core; 0: run in this process)")
+    _workers_argument(run)
     _executor_arguments(run)
     check = commands.add_parser("validate", help="check a sweep config without running it",
                                 description="Check a sweep config: keys, types, ranges.")
@@ -419,8 +425,7 @@ def build_parser() -> argparse.ArgumentParser:
     again.add_argument("--report", default=str(report.OUTPUT),
                        help="report file (default REPRODUCTION.md)")
     again.add_argument("--lanes", type=int, default=128, help="lanes per batch (default 128)")
-    again.add_argument("--workers", type=int, help="worker processes, one core each (default: "
-                                                   "one per core; 0: run in this process)")
+    _workers_argument(again)
     _executor_arguments(again)
     again.add_argument("--quiet", action="store_true", help="no progress output")
     again.set_defaults(run=_reproduce)
@@ -487,8 +492,7 @@ def build_parser() -> argparse.ArgumentParser:
     study.add_argument("--confirm", action="store_true",
                        help="run the closest readings again into DIR/confirm, with the "
                             "goal's verdicts")
-    study.add_argument("--workers", type=int, help="worker processes, one core each (default: "
-                                                   "one per core; 0: run in this process)")
+    _workers_argument(study)
     study.add_argument("--quiet", action="store_true", help="no progress output")
     study.set_defaults(run=_hq_study)
 
@@ -502,9 +506,7 @@ def build_parser() -> argparse.ArgumentParser:
                          help="results directory (default reproduction/results/beyond)")
     further.add_argument("--trials", type=int, help="trials per point (default: each "
                                                     "config's)")
-    further.add_argument("--workers", type=int, help="worker processes, one core each "
-                                                     "(default: one per core; 0: run in "
-                                                     "this process)")
+    _workers_argument(further)
     further.add_argument("--quiet", action="store_true", help="no progress output")
     further.set_defaults(run=_beyond)
 
