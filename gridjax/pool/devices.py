@@ -10,7 +10,6 @@ its job, so the steps are those of one device running them all.
 from __future__ import annotations
 
 import functools
-import time
 
 import jax
 import jax.numpy as jnp
@@ -20,7 +19,6 @@ from jax.sharding import Mesh, NamedSharding, PartitionSpec
 from gridjax.pool import planning, program, runner
 from gridjax.pool.compiler import COMPILER_OPTIONS, ONCE_OPTIONS
 from gridjax.pool.program import Jobs, PoolResult
-from gridjax.validation import check_range
 
 __all__ = ["AXIS", "SegmentedOnDevices", "local_static", "run_on_devices", "shares"]
 
@@ -114,11 +112,6 @@ _PIECES = (_each_device(program._begin, ONCE_OPTIONS),
 """:data:`program.PIECES` for every device at once (:class:`SegmentedOnDevices`)."""
 
 
-def _device(tree, device: int):
-    """A device's slice of ``tree`` (leaves with a leading device axis), on the host."""
-    return jax.tree_util.tree_map(lambda x: runner._rows_on_host(x, device), tree)
-
-
 def _stacked(trees: list):
     """Trees of like leaves, one a device, stacked on a leading device axis on the host."""
     def stack(*leaves):
@@ -156,130 +149,24 @@ class SegmentedOnDevices(runner.Segmented):
             lambda x: runner._rows_on_host(x, np.maximum(rows, 0)), jobs)
         return rows, mine, (rows >= 0).sum(axis=1).astype(np.int32)
 
-    def _begun(self, jobs: Jobs, n_jobs: np.ndarray):
-        """Each device's pool begun on its first jobs, by hand-outs to lanes all free (see
-        :meth:`Segmented._begun`), or by the start where no device hands out jobs."""
-        if not self._hands_out:
-            return self.begin(jobs, jnp.asarray(n_jobs))
-        shapes, _ = self._lowering
-        count, width = self.lead[0], self.widths[0]
-        first = lambda tree: jax.tree_util.tree_map(
-            lambda x: runner._rows_on_host(x, (slice(None), np.zeros(width, int))), tree)
-        pool = jax.tree_util.tree_map(runner._zeros_on_host, shapes._replace(
-            lanes=shapes.lanes._replace(agent_params=None, env_params=None)))
-        n_rows = jobs.key.shape[1]
-        priority = [None if jobs.priority is None else np.asarray(jobs.priority)[d]
-                    for d in range(count)]
-        pool = pool._replace(
-            lanes=pool.lanes._replace(
-                episode=np.full((count, width), self.n_episodes, np.int32),
-                agent_params=first(jobs.agent_params), env_params=first(jobs.env_params)),
-            job=np.full((count, width), -1, np.int32),
-            order=np.stack([program.job_order(priority[d], n_jobs[d], n_rows, xp=np)
-                            for d in range(count)]))
-        for _ in range(-(-min(int(n_jobs.max()), width) // program.hand_out_slots(width))):
-            pool = self.hand_out(pool, jobs, jnp.asarray(n_jobs))
-        return pool
-
-    def _narrowed(self, pool, held: list, index: int, plans: list):
-        """Every device's pool at ``widths[index]`` where a device with busy lanes holds
-        its lanes there, and the next width each stops at; else ``None``."""
-        busy = np.asarray(pool.job) >= 0
-        new, choices = index, []
-        for device, (remaining, plan) in enumerate(plans):
-            if not busy[device].any():
-                continue
-            episode = np.asarray(pool.lanes.episode)[device][busy[device]]
-            settled = (episode >= planning.SETTLED_EPISODES).all()
-            holding = [width for width in plan
-                       if busy[device].sum() <= width or planning.holds(remaining, width)
-                       and (settled or self._loadable(("segment", self.widths.index(width))))]
-            choices.append(self.widths.index(holding[-1]) if holding else index)
-        new = min(choices, default=index)
-        if new > index:
-            pools = []
-            for device, (remaining, _) in enumerate(plans):
-                narrowed, held[device] = runner._narrow_on_host(
-                    _device(pool, device), self.widths[new], self.n_episodes, remaining)
-                pools.append(narrowed)
-            pool = _stacked(pools)
-        narrower = np.zeros(self.lead, np.int32)
-        for device, (_, plan) in enumerate(plans):
-            n_busy = min(int(busy[device].sum()), self.widths[new])
-            if n_busy:
-                nxt = next((width for width in plan if width < self.widths[new]), 0)
-                narrower[device] = max(nxt, min(nxt + nxt // planning.HELD_SHARE, n_busy - 1))
-        return pool, new, narrower
-
-    def __call__(self, jobs: Jobs, n_jobs) -> PoolResult:
-        check_range("n_jobs", n_jobs, 0, jobs.key.shape[0], integer=True)
-        n_rows = jobs.key.shape[0]
-        rows, jobs, n_local = self._split(jobs, int(n_jobs))
+    def _prepared(self, jobs: Jobs, n_jobs: int) -> tuple:
+        """Each device's jobs (:meth:`_split`), on it, their count, and what puts the
+        devices' results back at the rows of ``jobs`` (see :meth:`Segmented._prepared`)."""
+        rows, mine, n_local = self._split(jobs, n_jobs)
         if self._lowering is None:
-            self._compile(jobs)
-        jobs = jax.device_put(jobs, NamedSharding(self.mesh, PartitionSpec(AXIS)))
-        count, counts = self.lead[0], jnp.asarray(n_local)
-        pool = self._begun(jobs, n_local)
-        lane_steps, index, lane_step_s, reported = np.zeros(count, np.float32), 0, 0.0, 0
-        held = [None] * count
-        wait_for = (n_local > self.widths[0]).astype(np.int32)  # jobs left
-        narrower = np.full(count, (self.widths + (0,))[1], np.int32)
-        while True:
-            segment, clock = self._piece("segment", index), np.asarray(pool.clock)
-            started = time.perf_counter()
-            pool, done, busy = segment(pool, jobs, counts, jnp.asarray(narrower),
-                                       jnp.asarray(wait_for))
-            ran = np.asarray(pool.clock) - clock
-            lane_steps += ran * self.widths[index]
-            if ran.any():
-                lane_step_s = (time.perf_counter() - started) / (ran.max() * self.widths[index])
-            busy, ended = np.asarray(busy), np.asarray(done)
-            done = int(ended.sum()) - sum(h.job.size for h in held if h is not None)
-            steps_between_reports = program.REPORT_EVERY * program.STEPS_PER_ITERATION
-            if not busy.any() or (clock + ran).max() - reported >= steps_between_reports:
-                runner._report(done, np.asarray(pool.useful_steps).sum())
-                reported = (clock + ran).max()
-            if not busy.any() and all(h is None for h in held):
-                result = self._piece("result", index)(pool, jnp.asarray(lane_steps))
-                flat = lambda x: x.reshape((-1,) + x.shape[2:])
-                return _gathered(result._replace(
-                    steps=flat(result.steps), agent=jax.tree_util.tree_map(flat, result.agent),
-                    env=jax.tree_util.tree_map(flat, result.env)), rows, n_rows, int(n_jobs))
-            left = n_local - np.asarray(pool.next_job)
-            if left.any():
-                if not busy[left > 0].all():
-                    pool = self.hand_out(pool, jobs, counts)
-                    left = n_local - np.asarray(pool.next_job)
-                slots = program.hand_out_slots(self.widths[0])
-                wait_for = np.array([n and min(n, planning.hand_out_at(
-                    int(e), int(c), lane_step_s, slots))
-                    for n, e, c in zip(left, ended, np.asarray(pool.clock))], np.int32)
-                continue
-            wait_for = np.zeros(count, np.int32)
-            if any(h is not None for h in held):
-                pools = []
-                for device in range(count):
-                    mine = _device(pool, device)
-                    if held[device] is not None:
-                        mine, held[device] = runner._resume_on_host(mine, held[device])
-                    pools.append(mine)
-                pool = _stacked(pools)
-                wait_for = np.array([h is not None for h in held], np.int32)
-                if wait_for.any():
-                    continue
-                busy = np.asarray(pool.job) >= 0
-            if not lane_step_s:  # pools begun on their jobs, at most narrower busy: time one
-                narrower = np.zeros(count, np.int32)
-                continue
-            candidates = range(index + 1, len(self.widths))
-            compile_s = tuple(0.0 if self._loadable(("segment", i)) else self._narrow_compile_s
-                              for i in candidates)
-            plans = []
-            for device in range(count):
-                remaining = planning.remaining_steps(_device(pool.lanes, device), busy[device],
-                                                     self.n_episodes)
-                plans.append((remaining, planning.plan(
-                    remaining, self.widths[index], tuple(self.widths[i] for i in candidates),
-                    lane_step_s, compile_s)))
-            pool, index, narrower = self._narrowed(pool, held, index, plans)
-            wait_for = np.array([h is not None for h in held], np.int32)
+            self._compile(mine)
+        flat = lambda tree: jax.tree_util.tree_map(lambda x: x.reshape((-1,) + x.shape[2:]),
+                                                   tree)
+        finished = lambda result: _gathered(
+            result._replace(steps=flat(result.steps), agent=flat(result.agent),
+                            env=flat(result.env)), rows, jobs.key.shape[0], n_jobs)
+        return (jax.device_put(mine, NamedSharding(self.mesh, PartitionSpec(AXIS))), n_local,
+                finished)
+
+    def _apart(self, tree) -> list:
+        """Each device's slice of ``tree``, on the host."""
+        rows = lambda device: jax.tree_util.tree_map(
+            lambda x: runner._rows_on_host(x, device), tree)
+        return [rows(device) for device in range(self.lead[0])]
+
+    _joined = staticmethod(_stacked)

@@ -8,6 +8,7 @@ keep them in its persistent compilation cache."""
 from __future__ import annotations
 
 import functools
+import math
 import time
 from typing import Callable, NamedTuple
 
@@ -137,7 +138,8 @@ class Segmented:
 
     lead: tuple = ()
     """The axes before a pool's lane axis (and a job's row axis, a count's none): a device
-    axis in :class:`gridjax.pool.devices.SegmentedOnDevices`."""
+    axis in :class:`gridjax.pool.devices.SegmentedOnDevices`, one pool a device, which the
+    loop runs in step, deciding on the host for each pool on its part (:meth:`_apart`)."""
 
     def __init__(self, static: dict, jobs: Jobs = None,
                  shared: executables.SharedExecutables | None = None,
@@ -251,92 +253,135 @@ class Segmented:
                 self._narrow_compile_s = seconds
         return self.pieces[piece]
 
-    def _begun(self, jobs: Jobs, n_jobs: int) -> _Pool:
-        """The pool begun on its first jobs: by its start, or, in a pool that hands out
-        jobs, by hand-outs to lanes all free: one piece fewer to compile, where the
-        start's compile costs far more than the hand-outs' run (RESULTS.md item 57)."""
-        if not self._hands_out:
-            return self.begin(jobs, jnp.int32(n_jobs))
-        shapes, _ = self._lowering
-        width = self.widths[0]
-        # idle lanes (their trials over), with the first job's parameters: they are checked
-        first = lambda tree: jax.tree_util.tree_map(
-            lambda x: _rows_on_host(x, np.zeros(width, int)), tree)
-        pool = jax.tree_util.tree_map(_zeros_on_host, shapes._replace(
-            lanes=shapes.lanes._replace(agent_params=None, env_params=None)))
-        pool = pool._replace(
-            lanes=pool.lanes._replace(episode=np.full(width, self.n_episodes, np.int32),
-                                      agent_params=first(jobs.agent_params),
-                                      env_params=first(jobs.env_params)),
-            job=np.full(width, -1, np.int32),
-            order=program.job_order(jobs.priority, n_jobs, jobs.key.shape[0], xp=np))
-        for _ in range(-(-min(n_jobs, width) // program.hand_out_slots(width))):
-            pool = self.hand_out(pool, jobs, jnp.int32(n_jobs))
-        return pool
-
-    def __call__(self, jobs: Jobs, n_jobs) -> PoolResult:
-        check_range("n_jobs", n_jobs, 0, jobs.key.shape[0], integer=True)
+    def _prepared(self, jobs: Jobs, n_jobs: int) -> tuple:
+        """``jobs`` as the pieces take them (the pieces compiled for them first, if they
+        have not been), how many each pool runs (int32, shaped :attr:`lead`), and what
+        makes the result piece's result the pool's: here one pool, on ``jobs``."""
         if self._lowering is None:
             self._compile(jobs)
-        n_jobs, total = jnp.asarray(n_jobs, jnp.int32), int(n_jobs)
-        pool = self._begun(jobs, total)
-        lane_steps, index, lane_step_s, reported, held = 0.0, 0, 0.0, 0, None
-        wait_for = int(total > self.widths[0])  # jobs left
-        narrower = (self.widths + (0,))[1]  # while jobs are left
-        while True:
-            segment, clock = self._piece("segment", index), int(pool.clock)
-            started = time.perf_counter()
-            pool, done, busy = segment(pool, jobs, n_jobs, jnp.int32(narrower),
-                                       jnp.int32(wait_for))
-            ran = int(pool.clock) - clock
-            lane_steps += ran * self.widths[index]
-            if ran:
-                lane_step_s = (time.perf_counter() - started) / (ran * self.widths[index])
-            busy, done = np.asarray(busy), int(done) - (0 if held is None else held.job.size)
-            # segments that stop for a hand-out are shorter: report as often as before
-            steps_between_reports = program.REPORT_EVERY * program.STEPS_PER_ITERATION
-            if not busy.any() or clock + ran - reported >= steps_between_reports:
-                _report(done, pool.useful_steps)
-                reported = clock + ran
-            if not busy.any() and held is None:
-                return self._piece("result", index)(pool, jnp.float32(lane_steps))
-            if int(pool.next_job) < total:
-                if not busy.all():
-                    pool = self.hand_out(pool, jobs, n_jobs)
-                left = total - int(pool.next_job)
-                wait_for = left and min(left, planning.hand_out_at(
-                    done, int(pool.clock), lane_step_s, program.hand_out_slots(self.widths[0])))
-                continue
-            wait_for = 0
-            if held is not None:
-                pool, held = _resume_on_host(pool, held)
-                if held is not None:
-                    wait_for = 1
-                    continue
-                busy = np.asarray(pool.job) >= 0
-            if not lane_step_s:  # a pool begun on its jobs, at most narrower busy: time one
-                narrower = 0
-                continue
-            candidates = range(index + 1, len(self.widths))
-            remaining = planning.remaining_steps(pool.lanes, busy, self.n_episodes)
-            compile_s = tuple(0.0 if self._loadable(("segment", i)) else self._narrow_compile_s
-                              for i in candidates)
+        return jobs, np.int32(n_jobs), lambda result: result
+
+    def _apart(self, tree) -> list:
+        """Each pool's part of ``tree`` (leaves with :attr:`lead` first): here the one."""
+        return [tree]
+
+    def _joined(self, trees: list):
+        """The pools' parts (:meth:`_apart`) as one tree again."""
+        return trees[0]
+
+    def _begun(self, jobs: Jobs, n_jobs: np.ndarray) -> _Pool:
+        """The pools begun on their first ``n_jobs`` jobs: by the start, or, in a pool that
+        hands out jobs, by hand-outs to lanes all free: one piece fewer to compile, where
+        the start's compile costs far more than the hand-outs' run (RESULTS.md item 57)."""
+        if not self._hands_out:
+            return self.begin(jobs, jnp.asarray(n_jobs))
+        shapes, _ = self._lowering
+        width, lead = self.widths[0], len(self.lead)
+        # idle lanes (their trials over), with the first job's parameters: they are checked
+        first = lambda tree: jax.tree_util.tree_map(
+            lambda x: _rows_on_host(x, (slice(None),) * lead + (np.zeros(width, int),)), tree)
+        pool = jax.tree_util.tree_map(_zeros_on_host, shapes._replace(
+            lanes=shapes.lanes._replace(agent_params=None, env_params=None)))
+        orders = [program.job_order(priority, n, jobs.key.shape[lead], xp=np)
+                  for priority, n in zip(self._apart(jobs.priority), self._apart(n_jobs))]
+        pool = pool._replace(
+            lanes=pool.lanes._replace(
+                episode=np.full(self.lead + (width,), self.n_episodes, np.int32),
+                agent_params=first(jobs.agent_params), env_params=first(jobs.env_params)),
+            job=np.full(self.lead + (width,), -1, np.int32), order=self._joined(orders))
+        for _ in range(-(-min(int(n_jobs.max()), width) // program.hand_out_slots(width))):
+            pool = self.hand_out(pool, jobs, jnp.asarray(n_jobs))
+        return pool
+
+    def _narrowed(self, pool: _Pool, busy, held: list, index: int, lane_step_s: float):
+        """The pools at the widest of the widths that each pool with ``busy`` lanes plans
+        (:func:`planning.plan`) and can hold its busy lanes at, each holding in ``held``
+        those it has no room for (else as they were), the index of that width, and the
+        number of busy lanes each stops at next."""
+        candidates = range(index + 1, len(self.widths))
+        compile_s = tuple(0.0 if self._loadable(("segment", i)) else self._narrow_compile_s
+                          for i in candidates)
+        plans, choices = [], []
+        for lanes, mine in zip(self._apart(pool.lanes), self._apart(busy)):
+            remaining = planning.remaining_steps(lanes, mine, self.n_episodes)
             plan = planning.plan(remaining, self.widths[index],
                                  tuple(self.widths[i] for i in candidates), lane_step_s,
                                  compile_s)
-            n_busy = int(busy.sum())
-            episode = np.asarray(pool.lanes.episode)[busy]
-            settled = (episode >= planning.SETTLED_EPISODES).all()
+            plans.append((remaining, plan))
+            if not mine.any():
+                continue
+            settled = (np.asarray(lanes.episode)[mine] >= planning.SETTLED_EPISODES).all()
             holding = [width for width in plan
-                       if n_busy <= width or planning.holds(remaining, width)
+                       if mine.sum() <= width or planning.holds(remaining, width)
                        and (settled or self._loadable(("segment", self.widths.index(width))))]
-            if holding:
-                index = self.widths.index(holding[-1])
-                pool, held = _narrow_on_host(pool, self.widths[index], self.n_episodes,
-                                             remaining)
-                wait_for = int(held is not None)
-                n_busy = min(n_busy, self.widths[index])
-            nxt = next((width for width in plan if width < self.widths[index]), 0)
+            choices.append(self.widths.index(holding[-1]) if holding else index)
+        new = min(choices, default=index)
+        if new > index:
+            pools = self._apart(pool)
+            for i, (remaining, _) in enumerate(plans):
+                pools[i], held[i] = _narrow_on_host(pools[i], self.widths[new],
+                                                    self.n_episodes, remaining)
+            pool = self._joined(pools)
+        narrower = []
+        for mine, (_, plan) in zip(self._apart(busy), plans):
+            n_busy = min(int(mine.sum()), self.widths[new])
+            nxt = next((width for width in plan if width < self.widths[new]), 0)
             # stop where the next width may hold the busy lanes, else at the next trial's
             # end, to look again
-            narrower = max(nxt, min(nxt + nxt // planning.HELD_SHARE, n_busy - 1))
+            narrower.append(n_busy and max(nxt, min(nxt + nxt // planning.HELD_SHARE,
+                                                    n_busy - 1)))
+        return pool, new, np.reshape(narrower, self.lead).astype(np.int32)
+
+    def __call__(self, jobs: Jobs, n_jobs) -> PoolResult:
+        check_range("n_jobs", n_jobs, 0, jobs.key.shape[0], integer=True)
+        jobs, n_local, finished = self._prepared(jobs, int(n_jobs))
+        counts, pool = jnp.asarray(n_local), self._begun(jobs, n_local)
+        lane_steps, index, lane_step_s, reported = np.zeros(self.lead), 0, 0.0, 0
+        held = [None] * math.prod(self.lead)  # each pool's lanes held on the host
+        holds = lambda: np.reshape([h is not None for h in held], self.lead).astype(np.int32)
+        wait_for = (n_local > self.widths[0]).astype(np.int32)  # jobs left
+        narrower = np.full(self.lead, (self.widths + (0,))[1], np.int32)  # while jobs are left
+        slots = program.hand_out_slots(self.widths[0])
+        hand_out_at = np.vectorize(lambda left, ended, clock, lane_step_s: left and min(
+            left, planning.hand_out_at(int(ended), int(clock), lane_step_s, slots)), [np.int32])
+        while True:
+            segment, clock = self._piece("segment", index), np.asarray(pool.clock)
+            started = time.perf_counter()
+            pool, ended, busy = segment(pool, jobs, counts, jnp.asarray(narrower),
+                                        jnp.asarray(wait_for))
+            ran = np.asarray(pool.clock) - clock
+            lane_steps += ran * self.widths[index]
+            if ran.any():
+                lane_step_s = (time.perf_counter() - started) / (ran.max() * self.widths[index])
+            busy, ended = np.asarray(busy), np.asarray(ended)
+            done = int(ended.sum()) - sum(h.job.size for h in held if h is not None)
+            # segments that stop for a hand-out are shorter: report as often as before
+            steps_between_reports = program.REPORT_EVERY * program.STEPS_PER_ITERATION
+            if not busy.any() or (clock + ran).max() - reported >= steps_between_reports:
+                _report(done, np.asarray(pool.useful_steps).sum())
+                reported = (clock + ran).max()
+            if not busy.any() and not holds().any():
+                return finished(self._piece("result", index)(
+                    pool, jnp.asarray(lane_steps, jnp.float32)))
+            left = n_local - np.asarray(pool.next_job)
+            if left.any():
+                if not busy[left > 0].all():  # a pool with jobs left has free lanes
+                    pool = self.hand_out(pool, jobs, counts)
+                    left = n_local - np.asarray(pool.next_job)
+                wait_for = hand_out_at(left, ended, np.asarray(pool.clock), lane_step_s)
+                continue
+            wait_for = holds()
+            if wait_for.any():
+                pools = self._apart(pool)
+                for i, lanes in enumerate(held):
+                    if lanes is not None:
+                        pools[i], held[i] = _resume_on_host(pools[i], lanes)
+                pool, wait_for = self._joined(pools), holds()
+                if wait_for.any():
+                    continue
+                busy = np.asarray(pool.job) >= 0
+            if not lane_step_s:  # pools begun on their jobs, at most narrower busy: time one
+                narrower = np.zeros(self.lead, np.int32)
+                continue
+            pool, index, narrower = self._narrowed(pool, busy, held, index, lane_step_s)
+            wait_for = holds()
