@@ -383,7 +383,8 @@ def build_parser() -> argparse.ArgumentParser:
                     "stopped at any point continues where it stopped when run again.")
     run.add_argument("config", nargs="+", help="sweep config files (TOML)")
     run.add_argument("--out", help="results directory (default results/<name>)")
-    run.add_argument("--lanes", type=int, default=128, help="lanes per batch (default 128)")
+    run.add_argument("--lanes", type=int, help="lanes per batch (default 128 on the CPU, "
+                                                 "8192 on a GPU)")
     _workers_argument(run)
     _executor_arguments(run)
     check = commands.add_parser("validate", help="check a sweep config without running it",
@@ -424,7 +425,8 @@ def build_parser() -> argparse.ArgumentParser:
     again.add_argument("--sweeps", default="sweeps", help="config directory (default sweeps)")
     again.add_argument("--report", default=str(report.OUTPUT),
                        help="report file (default REPRODUCTION.md)")
-    again.add_argument("--lanes", type=int, default=128, help="lanes per batch (default 128)")
+    again.add_argument("--lanes", type=int, help="lanes per batch (default 128 on the CPU, "
+                                                 "8192 on a GPU)")
     _workers_argument(again)
     _executor_arguments(again)
     again.add_argument("--quiet", action="store_true", help="no progress output")

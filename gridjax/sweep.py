@@ -34,7 +34,7 @@ from gridjax import maps, plots, pool, results, scheduling
 from gridjax import workers as processes
 from gridjax.agents import Agent
 from gridjax.env import GridWorld
-from gridjax.pool import executables
+from gridjax.pool import compiler, executables
 
 __all__ = ["CHUNK_LANES", "DEFAULT_LANES", "DEFAULT_NARROWEST", "Interrupted", "MAP_BATCH",
            "MIN_CHUNKS", "NARROW_FROM", "RESULTS_ROOT", "Stopped", "TRACE_CLASSES",
@@ -42,6 +42,8 @@ __all__ = ["CHUNK_LANES", "DEFAULT_LANES", "DEFAULT_NARROWEST", "Interrupted", "
            "trial_keys"]
 
 DEFAULT_LANES = 128
+"""A pool's lanes in a sweep's chunks unless told, on the CPU (on another backend
+:data:`gridjax.pool.compiler.ACCELERATOR_LANES`)."""
 DEFAULT_NARROWEST = 8
 NARROW_FROM = 10_000
 """Trial-episodes in a chunk from which its pool narrows for the tail: a second batch width
@@ -202,7 +204,8 @@ def _job_generator(args, point: configs.Point, cache: dict):
     if key in cache:
         return cache[key], 0.0
     start = time.perf_counter()
-    cache[key] = _draw_jobs.lower(*args, **static).compile(pool.COMPILER_OPTIONS)
+    cache[key] = _draw_jobs.lower(*args, **static).compile(
+        compiler.on_backend(pool.COMPILER_OPTIONS))
     return cache[key], time.perf_counter() - start
 
 
@@ -364,7 +367,7 @@ def _schedule(runner: Workers, tasks: list[_Task], draw: Callable, report: Calla
 
 
 def run(cfg: configs.Config, out=None, *, on_progress: Callable | None = None,
-        lanes: int = DEFAULT_LANES, narrowest: int = DEFAULT_NARROWEST,
+        lanes: int | None = None, narrowest: int = DEFAULT_NARROWEST,
         chunk_jobs: int | None = None, workers: int | Workers | None = None,
         executor=None) -> Path:
     """Run ``cfg`` into ``out`` (default ``results/<name>``), resuming what a previous run
@@ -380,6 +383,7 @@ def run(cfg: configs.Config, out=None, *, on_progress: Callable | None = None,
     steps. Returns the directory. An interrupt raises :class:`Interrupted`, a file unwritable
     or a worker killed :class:`Stopped`; both stop the workers, keeping finished chunks."""
     out = Path(out) if out is not None else RESULTS_ROOT / cfg.name
+    lanes = compiler.default_lanes(DEFAULT_LANES) if lanes is None else lanes
     options = dict(lanes=lanes, narrowest=narrowest,
                    chunk_jobs=chunk_jobs or CHUNK_LANES * lanes)
     runner = lock = None

@@ -48,8 +48,9 @@ def peak_rss_mb() -> float:
 
 
 def default_workers() -> int:
-    """One worker process per core this process may run on."""
-    return len(os.sched_getaffinity(0))
+    """One worker process per core this process may run on, on XLA's CPU backend; one on
+    another, whose device each worker would claim (its memory, by default) for itself."""
+    return len(os.sched_getaffinity(0)) if jax.default_backend() == "cpu" else 1
 
 
 def _lifeline_reader(context):

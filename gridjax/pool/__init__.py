@@ -26,7 +26,8 @@ from gridjax import maps
 from gridjax.agents import Agent
 from gridjax.env import EnvParams, may_be_dynamic
 from gridjax.pool import devices, executables, program
-from gridjax.pool.compiler import COMPILER_OPTIONS, SMALL_LOOPS_FLAG, with_small_loops
+from gridjax.pool.compiler import (COMPILER_OPTIONS, SMALL_LOOPS_FLAG, default_lanes,
+                                   with_small_loops)
 from gridjax.pool.planning import lane_widths
 from gridjax.pool.program import Jobs, PoolResult
 from gridjax.pool.runner import Segmented, reporting
@@ -38,17 +39,22 @@ __all__ = ["COMPILER_OPTIONS", "DEFAULT_LANES", "Jobs", "PoolResult", "SMALL_LOO
            "run_trials", "with_small_loops"]
 
 DEFAULT_LANES = 256
-"""Lanes a pool runs on unless told: at most one per job."""
+"""Lanes a pool runs on unless told, on the CPU (:func:`compiler.default_lanes`): at most
+one per job."""
+
+
+def _lanes(lanes: int | None) -> int:
+    return default_lanes(DEFAULT_LANES) if lanes is None else lanes
 
 
 def _static(agent: Agent, n_episodes: int, height: int, width: int, n_rows: int, *,
             dynamic: bool = True, generator: str = "blob",
-            max_attempts: int = maps.DEFAULT_MAX_ATTEMPTS, lanes: int = DEFAULT_LANES,
+            max_attempts: int = maps.DEFAULT_MAX_ATTEMPTS, lanes: int | None = None,
             narrowest: int | None = None, keep_final: bool = False) -> dict:
     kind = Agent(agent.name, agent.variant, None, agent.options, agent.capacities)
     return dict(agent_kind=kind, n_episodes=n_episodes, height=height, width=width,
                 dynamic=dynamic, generator=generator, max_attempts=max_attempts,
-                widths=lane_widths(lanes, n_rows, narrowest), keep_final=keep_final)
+                widths=lane_widths(_lanes(lanes), n_rows, narrowest), keep_final=keep_final)
 
 
 def run_pool(jobs: Jobs, agent: Agent, n_episodes: int, height: int, width: int, *,
@@ -77,7 +83,7 @@ def run_pool(jobs: Jobs, agent: Agent, n_episodes: int, height: int, width: int,
     local = jax.local_devices()
     if len(local) > 1:
         return devices.run_on_devices(jobs, int(n_jobs), static,
-                                      options.get("lanes", DEFAULT_LANES),
+                                      _lanes(options.get("lanes")),
                                       options.get("narrowest"), local)
     return program.run_jit(jobs, n_jobs, **static)
 
@@ -89,7 +95,7 @@ def _segmented(static: dict, jobs, shared, n_rows: int, options: dict) -> Segmen
     if count == 1:
         return Segmented(static, jobs, shared)
     return devices.SegmentedOnDevices(
-        devices.local_static(static, options.get("lanes", DEFAULT_LANES),
+        devices.local_static(static, _lanes(options.get("lanes")),
                              options.get("narrowest"), n_rows, count), jobs, shared)
 
 
@@ -127,7 +133,7 @@ def _broadcast(tree, n: int):
 
 
 def run_trials(keys, grids, agent: Agent, env_params: EnvParams, n_episodes: int, *,
-               lanes: int = DEFAULT_LANES) -> TrialResult:
+               lanes: int | None = None) -> TrialResult:
     """Run ``n_episodes`` episodes of ``agent`` on each map, one trial per key: the A.3
     scripts' loop of StartTrial, StepEnv, StepAgent and the goal and cap tests (a dynamic
     trial when ``env_params.dynamic_period`` > 0). ``keys``: [n]; ``grids``: [n, H, W], or

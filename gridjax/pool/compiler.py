@@ -1,11 +1,17 @@
 """How XLA's CPU compiler builds a pool: the options of each compiled piece, and the
-``XLA_FLAGS`` entry that lets a pool's loop run as one kernel."""
+``XLA_FLAGS`` entry that lets a pool's loop run as one kernel. They suit the CPU backend
+alone: on another (a GPU) a pool's pieces are compiled with XLA's defaults
+(:func:`on_backend`, :class:`BackendJit`) and run on lanes by the thousand
+(:func:`default_lanes`)."""
 
 from __future__ import annotations
 
 import os
 
-__all__ = ["COMPILER_OPTIONS", "ONCE_OPTIONS", "SMALL_LOOPS_FLAG", "with_small_loops"]
+import jax
+
+__all__ = ["ACCELERATOR_LANES", "BackendJit", "COMPILER_OPTIONS", "default_lanes",
+           "on_backend", "ONCE_OPTIONS", "SMALL_LOOPS_FLAG", "with_small_loops"]
 
 COMPILER_OPTIONS = {"xla_cpu_use_fusion_emitters": False,
                     "xla_cpu_experimental_ynn_fusion_type": ""} | (
@@ -41,3 +47,41 @@ def with_small_loops(xla_flags: str) -> str:
         return xla_flags
     return f"{xla_flags} {SMALL_LOOPS_FLAG}".strip()
 
+
+
+ACCELERATOR_LANES = 8192
+"""Lanes a pool runs on by default on a backend other than the CPU's, where a step costs
+about as much for thousands of lanes as for one."""
+
+
+def on_backend(options: dict) -> dict:
+    """``options`` where JAX runs on XLA's CPU backend; none (XLA's defaults) elsewhere."""
+    return options if jax.default_backend() == "cpu" else {}
+
+
+def default_lanes(cpu_lanes: int) -> int:
+    """A pool's lanes unless told: ``cpu_lanes`` on the CPU, :data:`ACCELERATOR_LANES`
+    elsewhere."""
+    return cpu_lanes if jax.default_backend() == "cpu" else ACCELERATOR_LANES
+
+
+class BackendJit:
+    """``jax.jit(f, **kwargs)`` compiled with :func:`on_backend` of ``options``, made when
+    first used: JAX's backend is known then, where finding it at import would start it
+    before a sweep worker sets ``XLA_FLAGS``. Calls and attributes (``lower``, ``trace``)
+    are the jitted function's."""
+
+    def __init__(self, f, options: dict, **kwargs):
+        self._made, self._making = None, (f, options, kwargs)
+
+    def _jitted(self):
+        if self._made is None:
+            f, options, kwargs = self._making
+            self._made = jax.jit(f, compiler_options=on_backend(options), **kwargs)
+        return self._made
+
+    def __call__(self, *args, **kwargs):
+        return self._jitted()(*args, **kwargs)
+
+    def __getattr__(self, name):
+        return getattr(self._jitted(), name)

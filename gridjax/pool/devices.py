@@ -9,7 +9,6 @@ its job, so the steps are those of one device running them all.
 
 from __future__ import annotations
 
-import functools
 
 import jax
 import jax.numpy as jnp
@@ -17,7 +16,7 @@ import numpy as np
 from jax.sharding import Mesh, NamedSharding, PartitionSpec
 
 from gridjax.pool import planning, program, runner
-from gridjax.pool.compiler import COMPILER_OPTIONS, ONCE_OPTIONS
+from gridjax.pool.compiler import COMPILER_OPTIONS, ONCE_OPTIONS, BackendJit
 from gridjax.pool.program import Jobs, PoolResult
 
 __all__ = ["AXIS", "SegmentedOnDevices", "local_static", "run_on_devices", "shares"]
@@ -59,9 +58,7 @@ def _gathered(result: PoolResult, rows: np.ndarray, n_rows: int, n_jobs: int) ->
                       result.lane_steps.sum())
 
 
-@functools.partial(jax.jit, static_argnames=program._STATIC + ("mesh",),
-                   compiler_options=COMPILER_OPTIONS)
-def _run_sharded(jobs: Jobs, n_local, mesh: Mesh, **static) -> PoolResult:
+def _sharded(jobs: Jobs, n_local, mesh: Mesh, **static) -> PoolResult:
     def local(jobs: Jobs, n_local) -> PoolResult:  # one device's share, its own pool
         result = program._run(jobs, n_local[0], **static)
         return result._replace(useful_steps=result.useful_steps[None],
@@ -69,6 +66,10 @@ def _run_sharded(jobs: Jobs, n_local, mesh: Mesh, **static) -> PoolResult:
 
     return jax.shard_map(local, mesh=mesh, in_specs=PartitionSpec(AXIS),
                          out_specs=PartitionSpec(AXIS), check_vma=False)(jobs, n_local)
+
+
+_run_sharded = BackendJit(_sharded, COMPILER_OPTIONS,
+                          static_argnames=program._STATIC + ("mesh",))
 
 
 def run_on_devices(jobs: Jobs, n_jobs: int, static: dict, lanes: int,
@@ -101,8 +102,7 @@ def _each_device(piece, options: dict, donate: tuple = ()):
                              out_specs=PartitionSpec(AXIS), check_vma=False)(*args)
 
     statics = program._STATIC + ("mesh",) + (("index",) if piece is program._segment else ())
-    return jax.jit(on_devices, static_argnames=statics, donate_argnums=donate,
-                   compiler_options=options)
+    return BackendJit(on_devices, options, static_argnames=statics, donate_argnums=donate)
 
 
 _PIECES = (_each_device(program._begin, ONCE_OPTIONS),

@@ -17,7 +17,7 @@ import jax.numpy as jnp
 
 from gridjax.agents import Agent
 from gridjax.env import EnvParams
-from gridjax.pool.compiler import COMPILER_OPTIONS, ONCE_OPTIONS
+from gridjax.pool.compiler import COMPILER_OPTIONS, ONCE_OPTIONS, BackendJit
 from gridjax.trial import Lane, Trial
 
 __all__ = ["Jobs", "LANES_PER_HAND_OUT_SLOT", "PoolResult", "REPORT_EVERY",
@@ -363,12 +363,12 @@ def _result(pool: _Pool, lane_steps, **static) -> PoolResult:
 
 _STATIC = ("agent_kind", "n_episodes", "height", "width", "dynamic", "generator",
            "max_attempts", "widths", "keep_final")
-_jit = lambda f, *static, donate=(), options=COMPILER_OPTIONS: jax.jit(
-    f, static_argnames=_STATIC + static, donate_argnames=donate, compiler_options=options)
+_jit = lambda f, *static, donate=(), options=COMPILER_OPTIONS: BackendJit(
+    f, options, static_argnames=_STATIC + static, donate_argnames=donate)
 run_jit = _jit(_run)
 run_nested = jax.jit(_run, static_argnames=_STATIC)
-"""The pool as called at the top level (compiled with :data:`COMPILER_OPTIONS`), and
-inside another function's ``jit`` (whose options it takes)."""
+"""The pool as called at the top level (compiled with :data:`COMPILER_OPTIONS` on the
+CPU), and inside another function's ``jit`` (whose options it takes)."""
 PIECES = (_jit(_begin, options=ONCE_OPTIONS), _jit(_segment, "index", donate="pool"),
            _jit(_hand_out, donate="pool", options=ONCE_OPTIONS),
            _jit(_result, options=ONCE_OPTIONS))

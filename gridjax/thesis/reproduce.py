@@ -57,7 +57,7 @@ def finished(cfg: config.Config, out: Path) -> bool:
 
 def run(configs: list[config.Config], out=report.RESULTS_DIR, *, trials: int | None = None,
         transfer: bool = True, on_start: Callable | None = None,
-        lanes: int = sweep.DEFAULT_LANES, workers: int | None = None,
+        lanes: int | None = None, workers: int | None = None,
         executor=None) -> list[Path]:
     """Run each config into ``out/<name>`` (``trials`` per point if given), skipping the
     finished, on one set of :class:`sweep.Workers` (``workers`` of them), or on ``executor``
