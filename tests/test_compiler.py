@@ -2,7 +2,9 @@
 applies only there: on another backend a pool's pieces take XLA's defaults, a pool runs on
 thousands of lanes and a sweep in one worker."""
 
+import copy
 import os
+import pickle
 
 import jax
 import jax.numpy as jnp
@@ -43,3 +45,11 @@ def test_a_piece_is_jitted_when_first_used_with_its_backends_options(monkeypatch
     elsewhere = compiler.BackendJit(lambda x: x, compiler.COMPILER_OPTIONS)
     elsewhere.trace(jnp.int32(1))
     assert made[-1] == dict(compiler_options={})
+
+
+def test_a_piece_copies_and_pickles_before_and_after_it_is_made():
+    piece = compiler.BackendJit(abs, compiler.COMPILER_OPTIONS)
+    for copied in (copy.copy(piece), pickle.loads(pickle.dumps(piece))):
+        assert int(copied(jnp.int32(-2))) == 2
+    assert int(piece(jnp.int32(-1))) == 1
+    assert int(pickle.loads(pickle.dumps(piece))(jnp.int32(-3))) == 3

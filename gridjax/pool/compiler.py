@@ -84,4 +84,9 @@ class BackendJit:
         return self._jitted()(*args, **kwargs)
 
     def __getattr__(self, name):
+        if name.startswith("_"):  # not made yet (as when copied or unpickled)
+            raise AttributeError(name)
         return getattr(self._jitted(), name)
+
+    def __getstate__(self):  # pickled unmade: a jitted function does not pickle
+        return {"_made": None, "_making": self._making}
