@@ -53,3 +53,4 @@ def test_a_piece_copies_and_pickles_before_and_after_it_is_made():
         assert int(copied(jnp.int32(-2))) == 2
     assert int(piece(jnp.int32(-1))) == 1
     assert int(pickle.loads(pickle.dumps(piece))(jnp.int32(-3))) == 3
+    assert piece._cache_size() == 1  # the jitted function's own attributes, private too

@@ -84,7 +84,7 @@ class BackendJit:
         return self._jitted()(*args, **kwargs)
 
     def __getattr__(self, name):
-        if name.startswith("_"):  # not made yet (as when copied or unpickled)
+        if name in ("_made", "_making"):  # not set yet (as when copied or unpickled)
             raise AttributeError(name)
         return getattr(self._jitted(), name)
 
