@@ -89,7 +89,8 @@ _AGENT_QUIRKS = {
 }
 _Q_DEFAULTS = dict(alpha=0.7, lam=0.5, gamma=0.9, epsilon=0.05)
 _PARAM_DEFAULTS = {"qlambda": _Q_DEFAULTS, "forgetting": dict(
-    _Q_DEFAULTS, mu=0.95, recency_decay=0.99, forget_threshold=0.01),
+    _Q_DEFAULTS, mu=0.95, recency_decay=QParams.recency_decay,
+    forget_threshold=QParams.forget_threshold),
                    "penalty_value": dict(alpha=0.1, gamma=0.9, mu=1.0),
                    "feature": _Q_DEFAULTS, "hierarchical": {}}
 
