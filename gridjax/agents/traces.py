@@ -95,15 +95,20 @@ def empty_dense(size: int) -> DenseTrace:
 
 def read(q: jax.Array, trace, entries) -> jax.Array:
     """Q at ``entries`` (int32[...]): the trace's value where it holds the entry, else the
-    table's. The values a trace holds are finite, so a max of −∞ says it holds none: one
-    reduction over the slots, not two, which is quicker at many slots (RESULTS.md item
-    59)."""
+    table's (see :func:`_held`)."""
     entries = jnp.asarray(entries, jnp.int32)
     stored = q[entries]
     if isinstance(trace, DenseTrace):
         return stored
-    held = jnp.where(trace.index == entries[..., None], trace.value, -jnp.inf).max(axis=-1)
-    return jnp.where(held > -jnp.inf, held, stored)
+    return _held(trace.index == entries[..., None], trace.value, stored)
+
+
+def _held(match, value, stored):
+    """The ``value`` of the one slot that ``match`` marks (over the last axis), else
+    ``stored``. An entry is in one slot at most, so a sum over the slots is that value
+    exactly (a −0 comes back as +0, an equal number); XLA's CPU code for a max over the
+    slots is twice as dear per step at 24 and 32 slots (RESULTS.md item 85)."""
+    return jnp.where(match.any(axis=-1), jnp.where(match, value, 0).sum(axis=-1), stored)
 
 
 def update(q: jax.Array, trace, entry, scale, active=True, rounded: bool = False):
@@ -126,9 +131,8 @@ def update(q: jax.Array, trace, entry, scale, active=True, rounded: bool = False
     slots = jnp.arange(capacity)
     head = trace.head
     match = trace.index == entry
-    present = match.any()
     weight = jnp.where(match, trace.weight, 0).sum() + 1
-    value = jnp.where(present, jnp.where(match, trace.value, -jnp.inf).max(), q[entry])
+    value = _held(match, trace.value, q[entry])
     leaving = trace.index[head]
     q = q.at[jnp.where(active & (leaving != entry), leaving, size)].set(
         trace.value[head] + product(scale, trace.weight[head], rounded), mode="drop")
