@@ -26,8 +26,9 @@ CASES = {
                                 bonus_after_high_update=True, termination="goal_cell"),
 }
 """Two-level agents in several readings: ``GOLDEN`` holds their trials as the agent ran
-them at commit 27210d6, before it had levels, under the tests' XLA flags (conftest.py),
-written by :func:`write_golden`."""
+them at commit 27210d6, before it had levels, with today's traces (``gridjax/agents/
+traces.py``, whose sums XLA contracts into multiply-adds as it compiles them), under the
+tests' XLA flags (conftest.py), written by :func:`write_golden`."""
 GOLDEN = Path(__file__).parent / "data" / "hq_two_levels.npz"
 
 
@@ -47,7 +48,8 @@ def trials(agent, grids) -> dict:
 
 def write_golden(path=GOLDEN):
     """Write ``GOLDEN`` from the gridjax that is imported: run as ``XLA_FLAGS=--xla_backend_
-    optimization_level=0 PYTHONPATH=<27210d6's tree> python tests/test_multilevel.py``."""
+    optimization_level=0 PYTHONPATH=<27210d6's tree with this tree's gridjax/agents/
+    traces.py> python tests/test_multilevel.py``."""
     grids = np.asarray(jax.vmap(lambda key: maps.random_map(key, *SIZE, DENSITY))(
         jax.random.split(jax.random.key(MAP_SEED), TRIALS)))
     arrays = {"grids": grids}
