@@ -75,11 +75,12 @@ class _Pool(NamedTuple):
 
 
 def restart_slots(lanes: int, height: int, width: int) -> int:
-    """Lanes a batch starts a new episode for in one iteration: about the episodes that end
-    in an iteration's steps when an episode lasts a third of ``height + width`` steps (as
-    a learnt one does, about the shortest path); a lane beyond them waits one iteration
-    (its result is unchanged). RESULTS.md item 48."""
-    return min(lanes, 4 + 3 * STEPS_PER_ITERATION * lanes // (height + width))
+    """Lanes a batch starts a new episode for at once: about a third of the episodes that
+    end in an iteration's steps when an episode lasts a third of ``height + width`` steps
+    (as a learnt one does, about the shortest path). An iteration starts batches of them
+    until no lane waits, so most iterations start one batch; the lanes and their results
+    are the same whatever the width. RESULTS.md items 48 and 86."""
+    return min(lanes, -(-(4 + 3 * STEPS_PER_ITERATION * lanes // (height + width)) // 3))
 
 
 TRIAL_SLOTS = 1
@@ -139,10 +140,15 @@ class _Program:
                               waiting=lanes.waiting & live)
 
     def _restart_episodes(self, pool: _Pool) -> _Pool:
-        lanes, env = pool.job.shape[0], self.trial.env
-        (chosen,) = jnp.nonzero(pool.lanes.waiting,
-                                size=restart_slots(lanes, env.height, env.width),
-                                fill_value=lanes)
+        """The waiting lanes' next episodes, :func:`restart_slots` lanes at a time."""
+        env = self.trial.env
+        slots = restart_slots(pool.job.shape[0], env.height, env.width)
+        return jax.lax.while_loop(lambda p: p.lanes.waiting.any(),
+                                  lambda p: self._restart_batch(p, slots), pool)
+
+    def _restart_batch(self, pool: _Pool, slots: int) -> _Pool:
+        lanes = pool.job.shape[0]
+        (chosen,) = jnp.nonzero(pool.lanes.waiting, size=slots, fill_value=lanes)
         taken = _take(pool.lanes, chosen)
         dynamic = self.trial.env.dynamic
         redrawn = self._redraw_maps(taken, chosen < lanes) if dynamic else taken
@@ -223,8 +229,7 @@ class _Program:
 
         # a loop, not the steps written out: a quarter of the code to compile, as fast
         pool = jax.lax.fori_loop(0, STEPS_PER_ITERATION, step, pool)
-        pool = jax.lax.cond(pool.lanes.waiting.any(), self._restart_episodes, lambda p: p,
-                            pool)
+        pool = self._restart_episodes(pool)
         if self.pooled:
             pool = jax.lax.cond(self._due(pool).any(),
                                 lambda p: self._finish_trials(p, jobs, n_jobs, hand_out),
