@@ -169,7 +169,9 @@ class _Program:
         shared = None
         if shared_dir is not None:
             digest = hashlib.sha256(repr(key).encode()).hexdigest()[:24]
-            shared = executables.SharedExecutables(shared_dir / digest)
+            kept = executables.kept_directory()
+            shared = executables.SharedExecutables(
+                shared_dir / digest, kept=None if kept is None else kept / digest)
         cache[key], seconds = pool.compile_pool(
             jobs, self.agent, self.cfg.episodes, height, width,
             dynamic=self.points[0].signature[-1], generator=env["generator"],

@@ -70,3 +70,39 @@ def test_an_executable_from_the_persistent_cache_is_not_shared():
     finally:
         jax.config.update("jax_persistent_cache_min_compile_time_secs", least)
     np.testing.assert_array_equal(again(jnp.ones(5)), compiled(jnp.ones(5)))
+
+
+def test_executables_are_kept_under_the_persistent_cache_for_what_made_them(tmp_path,
+                                                                           monkeypatch):
+    """Kept only where JAX's persistent cache is on, in a folder named by what an executable
+    is valid for: other ``XLA_FLAGS``, another folder."""
+    cache = jax.config.jax_compilation_cache_dir
+    try:
+        jax.config.update("jax_compilation_cache_dir", None)
+        assert executables.kept_directory() is None
+        jax.config.update("jax_compilation_cache_dir", str(tmp_path))
+        kept = executables.kept_directory()
+        assert kept.parent == tmp_path / executables.KEPT_FOLDER
+        executables._validity.cache_clear()
+        monkeypatch.setenv("XLA_FLAGS", os.environ.get("XLA_FLAGS", "") + " --xla_dump_to=x")
+        other = executables.kept_directory()
+        assert other.parent == kept.parent and other != kept
+    finally:
+        jax.config.update("jax_compilation_cache_dir", cache)
+        monkeypatch.undo()
+        executables._validity.cache_clear()
+
+
+def test_a_kept_executable_loads_in_a_later_run_and_a_damaged_one_is_dropped(tmp_path):
+    piece = ("segment", 0)
+    first = executables.SharedExecutables(tmp_path / "run 1", kept=tmp_path / "kept")
+    assert first.kept_piece(piece) is None
+    first.save(piece, DOUBLE.lower(jnp.zeros(3)).compile(), 2.5)
+    later = executables.SharedExecutables(tmp_path / "run 2", kept=tmp_path / "kept")
+    assert later.has(piece)
+    loaded, seconds = later.kept_piece(piece)
+    assert seconds == 2.5
+    np.testing.assert_array_equal(loaded(jnp.arange(3.0)), [0.0, 2.0, 4.0])
+    (tmp_path / "kept" / "segment-0.exe").write_bytes(b"not an executable")
+    assert later.kept_piece(piece) is None and not (tmp_path / "kept" / "segment-0.exe").exists()
+    assert list(tmp_path.glob("*/*.partial")) == []

@@ -181,6 +181,36 @@ def test_pools_sharing_executables_compile_each_piece_once(tmp_path, monkeypatch
     np.testing.assert_array_equal(np.asarray(third(rows, 9).steps), np.asarray(expected.steps))
 
 
+def test_pieces_kept_by_an_earlier_run_are_loaded_not_lowered(tmp_path, monkeypatch):
+    """A run whose pieces are kept (as under JAX's persistent cache, see
+    :func:`executables.kept_directory`) leaves them for a later run of the program, with
+    claims of its own: that run lowers none of them and gives the same steps; a kept piece
+    that no longer loads is compiled again (and kept again)."""
+    monkeypatch.setattr(planning, "NARROW_COMPILE_SHARE", 0.0)
+    monkeypatch.setattr(program, "REPORT_EVERY", 4)
+    rows = jobs(16)
+    compile_ = lambda run: pool.compile_pool(
+        rows, AGENT, EPISODES, 8, 8, dynamic=False, lanes=8, narrowest=1, report=True,
+        shared=executables.SharedExecutables(tmp_path / run, kept=tmp_path / "kept"))[0]
+    lowered = []
+    lower = runner.Segmented._lower
+    monkeypatch.setattr(runner.Segmented, "_lower",
+                        lambda self, piece: lowered.append(piece) or lower(self, piece))
+    expected = compile_("first")(rows, 9)
+    compiled_first = set(lowered)
+    kept = {path.name for path in (tmp_path / "kept").iterdir()}
+    assert kept == {f"{name}-{index}.exe" for name, index in compiled_first}
+    lowered.clear()
+    result = compile_("second")(rows, 9)
+    assert lowered == []
+    np.testing.assert_array_equal(np.asarray(result.steps), np.asarray(expected.steps))
+    (tmp_path / "kept" / "segment-0.exe").write_bytes(b"damaged")
+    result = compile_("third")(rows, 9)
+    assert lowered == [("segment", 0)]
+    np.testing.assert_array_equal(np.asarray(result.steps), np.asarray(expected.steps))
+    assert (tmp_path / "kept" / "segment-0.exe").stat().st_size > len(b"damaged")
+
+
 def test_a_reported_pool_with_a_short_tail_stays_wide():
     """Narrower batches as dear to compile as the widest, and a tail of a few short
     trials (16 jobs on 16 lanes: every lane begun on its job): the pool never narrows, nor

@@ -1,27 +1,34 @@
 """Compiled programs shared between the processes of one machine as serialized executables
 (sweep workers running chunks of one pool program, see
-:class:`gridjax.pool.runner.Segmented`).
+:class:`gridjax.pool.runner.Segmented`), and kept between runs.
 
 The first process to need a piece claims it and compiles it; the others wait until it is
 saved and load it, which is much quicker than lowering it again to find it in JAX's
 persistent compilation cache (RESULTS.md item 60); and two processes that begin the same
-program together compile its pieces between them. An executable is valid only for the
-machine and the JAX that made it: a directory of them lives as long as its processes (see
-:class:`gridjax.workers.Workers`).
+program together compile its pieces between them. A directory of claims lives as long as
+its processes (see :class:`gridjax.workers.Workers`). Where JAX's persistent compilation
+cache is on, each executable is also kept under it (:func:`kept_directory`), in a folder
+named by everything an executable is valid for besides its program: the machine, the JAX
+and XLA flags that made it, and gridjax's own source. A later run loads its pieces from
+there, neither tracing nor lowering them.
 """
 
 from __future__ import annotations
 
+import contextlib
+import functools
+import hashlib
 import os
 import pickle
+import platform
 import time
 from pathlib import Path
 
 import jax
 from jax.experimental import serialize_executable
 
-__all__ = ["ABANDONED_EVERY", "CACHE_HIT", "compile_to_share", "POLL_S", "SharedExecutables",
-           "WAIT_S"]
+__all__ = ["ABANDONED_EVERY", "CACHE_HIT", "compile_to_share", "kept_directory", "KEPT_FOLDER",
+           "POLL_S", "SharedExecutables", "WAIT_S"]
 
 WAIT_S = 600.0
 """Seconds a process waits for a piece another claimed before compiling it itself (a
@@ -43,26 +50,86 @@ def _count_cache_hits(event: str, **_) -> None:
 jax.monitoring.register_event_listener(_count_cache_hits)
 
 
-def compile_to_share(lowered) -> tuple:
+def compile_to_share(lowered, fresh: bool = False) -> tuple:
     """``lowered`` compiled, and whether its executable may be shared (see
     :meth:`SharedExecutables.save`): not when JAX's persistent compilation cache gave it.
     Such an executable, serialized again, loads in another process without its kernels,
     and fails when it runs ("Function ... not found", jax 0.10): a sweep's workers run a
     second time with the CLI's cache failed so. The others then compile it too, from that
-    cache."""
+    cache. ``fresh``: compiled with that cache off, so always shared."""
     hits = _cache_hits
-    compiled = lowered.compile()
+    with _persistent_cache_off() if fresh else contextlib.nullcontext():
+        compiled = lowered.compile()
     return compiled, _cache_hits == hits
+
+
+@contextlib.contextmanager
+def _persistent_cache_off():
+    was = jax.config.jax_enable_compilation_cache
+    jax.config.update("jax_enable_compilation_cache", False)
+    try:
+        yield
+    finally:
+        jax.config.update("jax_enable_compilation_cache", was)
+
+
+KEPT_FOLDER = "gridjax-executables"
+"""The folder of kept executables in JAX's persistent compilation cache directory."""
+
+
+def kept_directory() -> Path | None:
+    """Where this process keeps executables between runs: a folder of
+    :data:`KEPT_FOLDER` in JAX's persistent compilation cache directory, named by a digest
+    of what an executable is valid for besides its program; ``None`` where that cache is
+    off."""
+    cache = jax.config.jax_compilation_cache_dir
+    if not cache or not jax.config.jax_enable_compilation_cache:
+        return None
+    return Path(cache) / KEPT_FOLDER / _validity()
+
+
+@functools.cache
+def _validity() -> str:
+    """A digest of gridjax's source, jax and jaxlib, the backend, its devices, the JAX
+    settings that shape a program, ``XLA_FLAGS`` and the processor (its model and
+    features)."""
+    import jaxlib
+
+    digest = hashlib.sha256()
+    package = Path(__file__).resolve().parents[1]
+    for path in sorted(package.rglob("*.py")):
+        digest.update(str(path.relative_to(package)).encode() + path.read_bytes())
+    devices = [(d.platform, d.device_kind) for d in jax.local_devices()]
+    settings = (jax.__version__, jaxlib.__version__, jax.default_backend(), devices,
+                jax.config.jax_enable_x64, jax.config.jax_default_prng_impl,
+                os.environ.get("XLA_FLAGS", ""), platform.machine(), _processor())
+    digest.update(repr(settings).encode())
+    return digest.hexdigest()[:24]
+
+
+def _processor() -> str:
+    """The processor's model and features (Linux's ``/proc/cpuinfo``), else its name."""
+    try:
+        lines = Path("/proc/cpuinfo").read_text().splitlines()
+    except OSError:
+        return platform.processor()
+    wanted = ("model name", "flags", "Features", "CPU part")
+    return repr(sorted({line for line in lines if line.split(":")[0].strip() in wanted}))
 
 
 class SharedExecutables:
     """The pieces of one program, as files in ``directory``: ``<piece>.claim`` (a process
     compiles it), ``<piece>.exe`` (the executable and its compile seconds) or
-    ``<piece>.failed``. A piece is a (name, index) pair."""
+    ``<piece>.failed``. A piece is a (name, index) pair. With ``kept`` (this program's
+    folder under :func:`kept_directory`), each executable saved is kept there too, for
+    :meth:`kept_piece` in later runs."""
 
-    def __init__(self, directory):
+    def __init__(self, directory, kept=None):
         self.directory = Path(directory)
         self.directory.mkdir(parents=True, exist_ok=True)
+        self.kept = None if kept is None else Path(kept)
+        if self.kept is not None:
+            self.kept.mkdir(parents=True, exist_ok=True)
 
     def _path(self, piece: tuple, suffix: str) -> Path:
         name, index = piece
@@ -90,16 +157,40 @@ class SharedExecutables:
             pass
         return False
 
+    def _kept_path(self, piece: tuple) -> Path:
+        name, index = piece
+        return self.kept / f"{name}-{index}.exe"
+
     def has(self, piece: tuple) -> bool:
-        """Whether ``piece`` is saved, to load at once."""
-        return self._path(piece, ".exe").exists()
+        """Whether ``piece`` is saved or kept, to load at once."""
+        return self._path(piece, ".exe").exists() or (
+            self.kept is not None and self._kept_path(piece).exists())
 
     def save(self, piece: tuple, compiled, seconds: float) -> None:
         """``compiled`` (a ``jax.stages.Compiled``) and the seconds its compile took."""
         payload = pickle.dumps((serialize_executable.serialize(compiled), seconds))
-        partial = self._path(piece, f".{os.getpid()}.partial")
-        partial.write_bytes(payload)
-        os.replace(partial, self._path(piece, ".exe"))  # whole or not at all
+        targets = [self._path(piece, ".exe")]
+        if self.kept is not None:
+            targets.append(self._kept_path(piece))
+        for target in targets:
+            partial = target.with_suffix(f".{os.getpid()}.partial")
+            partial.write_bytes(payload)
+            os.replace(partial, target)  # whole or not at all
+
+    def kept_piece(self, piece: tuple):
+        """``(compiled, seconds)`` of ``piece`` as an earlier run kept it, or ``None`` (none
+        kept, or one that no longer loads: it is then removed)."""
+        if self.kept is None:
+            return None
+        path = self._kept_path(piece)
+        try:
+            serialized, seconds = pickle.loads(path.read_bytes())
+            return serialize_executable.deserialize_and_load(*serialized), seconds
+        except FileNotFoundError:
+            return None
+        except Exception:  # written by another JAX, or damaged: compiled again
+            path.unlink(missing_ok=True)
+            return None
 
     def give_up(self, piece: tuple) -> None:
         """Say that this process, which claimed ``piece``, will not save it."""

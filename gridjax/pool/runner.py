@@ -178,17 +178,22 @@ class Segmented:
         self._narrow_compile_s = planning.NARROW_COMPILE_SHARE * compile_s
 
     def _obtain(self, piece: tuple, claimed: bool) -> float:
-        """``piece`` compiled here if ``claimed`` (then saved to ``shared``, unless JAX's
-        persistent cache gave it: :func:`executables.compile_to_share`), else loaded
-        from ``shared`` once the process that claimed it has saved it (compiled here if it
-        gave up), and kept; returns the seconds its compile took where it was compiled."""
-        loaded = None if claimed else self.shared.load(piece)
+        """``piece`` loaded as an earlier run kept it in ``shared``, else compiled here if
+        ``claimed`` (then saved to ``shared``, unless JAX's persistent cache gave it:
+        :func:`executables.compile_to_share`; where ``shared`` keeps executables, it is
+        compiled without that cache), else loaded from ``shared`` once the process that
+        claimed it has saved it (compiled here if it gave up), and kept; returns the
+        seconds its compile took where it was compiled."""
+        loaded = None if self.shared is None else self.shared.kept_piece(piece)
+        if loaded is None and not claimed:
+            loaded = self.shared.load(piece)
         if loaded is not None:
             compiled, seconds = loaded
         else:
             started = time.perf_counter()
+            fresh = self.shared is not None and self.shared.kept is not None
             try:
-                compiled, sharable = executables.compile_to_share(self._lower(piece))
+                compiled, sharable = executables.compile_to_share(self._lower(piece), fresh)
             except BaseException:
                 if self.shared is not None:
                     self.shared.give_up(piece)
