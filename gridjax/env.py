@@ -26,9 +26,9 @@ cell drawn uniformly (or, with none, on a uniformly drawn empty cell); on a dyna
 before every ``dynamic_period``-th episode (counted from 1, so period 1 redraws before every
 episode). ``step`` starts the next episode by itself when one ends (gymnax's auto-reset). Under
 ``vmap`` only the environments whose episode ended pay for it: their episode starts are made
-one after another (:func:`_restart_ended`), where a plain batched start would draw a start
-cell, and on a dynamic map a new map, for every environment at every step (benchmarks/
-RESULTS.md item 73).
+a few at a time, and those that draw a new map one at a time (:func:`_restart_ended`),
+where a plain batched start would draw a start cell, and on a dynamic map a new map, for
+every environment at every step (benchmarks/RESULTS.md items 74 and 88).
 """
 
 from __future__ import annotations
@@ -42,7 +42,7 @@ from gridjax import features, maps, spaces
 from gridjax.maps import MOVES, NUM_ACTIONS
 from gridjax.validation import check_range, concrete
 
-__all__ = ["EnvParams", "EnvState", "GridWorld", "may_be_dynamic", "OBSERVATIONS"]
+__all__ = ["EnvParams", "EnvState", "GridWorld", "may_be_dynamic", "OBSERVATIONS", "RESTART_WIDTH"]
 
 
 @chex.dataclass(frozen=True)
@@ -124,12 +124,13 @@ def may_be_dynamic(params: EnvParams) -> bool:
 OBSERVATIONS = ("position", "patch", "onehot")
 """What an observation holds (see the module's docstring)."""
 
-_RESTART_WIDTH = 1
-"""Episode starts made at once by a batched :meth:`GridWorld.step`: one, so that a map drawn
-for an ended episode is drawn alone (item 73)."""
+RESTART_WIDTH = 8
+"""Episode starts a batched :meth:`GridWorld.step` makes at once where no map is drawn for
+them; one that draws a map starts alone, since a map draw under ``vmap`` runs as long as
+the slowest lane's (RESULTS.md items 74 and 88)."""
 
 
-def _restart_ended(start, key, state, params, ended, width: int = _RESTART_WIDTH):
+def _restart_ended(start, key, state, params, ended, width: int):
     """``start(key, state, params, active)`` for the lanes of a batch where ``ended``, the
     others unchanged: the same as ``vmap`` of ``start(key, state, params, ended)``, but the
     ended lanes are gathered ``width`` at a time and started alone, so a step of a thousand
@@ -154,21 +155,25 @@ def _restart_ended(start, key, state, params, ended, width: int = _RESTART_WIDTH
     return jax.lax.while_loop(more, restart_some, (state, ended))[0]
 
 
-def _start_where_ended(start_episode, key, state: EnvState, params: EnvParams, ended):
-    """``start_episode(key, state, params, active=ended)``, batched by
-    :func:`_restart_ended`. ``custom_vmap`` sees flat lists of leaves: it pairs its
-    arguments with flags, and an ``EnvParams`` of flags would fail its own checks."""
+def _start_where_ended(env: GridWorld, key, state: EnvState, params: EnvParams, ended):
+    """``env.start_episode(key, state, params, active=ended)``, batched by
+    :func:`_restart_ended`: the ended lanes whose map is not due for a redraw
+    :data:`RESTART_WIDTH` at a time (``redrawn``: their start draws no map, as it would
+    draw none), the others one at a time. ``custom_vmap`` sees flat lists of leaves: it
+    pairs its arguments with flags, and an ``EnvParams`` of flags would fail its own
+    checks."""
     state_leaves, state_tree = jax.tree_util.tree_flatten(state)
     params_leaves, params_tree = jax.tree_util.tree_flatten(params)
     # no derivative flows through an episode start (its state is integers), and none may
     # reach custom_vmap, which has no reverse-mode rule: so grad of a rollout still works
     params_leaves = [jax.lax.stop_gradient(jnp.asarray(leaf)) for leaf in params_leaves]
     state_leaves = [jax.lax.stop_gradient(leaf) for leaf in state_leaves]
+    whole = lambda state_leaves, params_leaves: (state_tree.unflatten(state_leaves),
+                                                 params_tree.unflatten(params_leaves))
 
-    def start(key, state_leaves, params_leaves, active):
-        return jax.tree_util.tree_leaves(start_episode(
-            key, state_tree.unflatten(state_leaves), params_tree.unflatten(params_leaves),
-            active=active))
+    def start(key, state_leaves, params_leaves, active, redrawn=False):
+        return jax.tree_util.tree_leaves(env.start_episode(
+            key, *whole(state_leaves, params_leaves), active=active, redrawn=redrawn))
 
     @custom_vmap
     def start_if_ended(key, state_leaves, params_leaves, ended):
@@ -178,8 +183,14 @@ def _start_where_ended(start_episode, key, state: EnvState, params: EnvParams, e
     def batched(axis_size, in_batched, *args):
         along = lambda x, batched: x if batched else jnp.broadcast_to(
             x, (axis_size,) + jnp.shape(x))
-        args = jax.tree_util.tree_map(along, args, tuple(in_batched))
-        return _restart_ended(start, *args), [True] * len(state_leaves)
+        key, state_leaves, params_leaves, ended = jax.tree_util.tree_map(
+            along, args, tuple(in_batched))
+        due = jax.vmap(lambda s, p: env.redraw_due(*whole(s, p)))(state_leaves, params_leaves)
+        no_map = lambda *args: start(*args, redrawn=True)
+        state_leaves = _restart_ended(no_map, key, state_leaves, params_leaves, ended & ~due,
+                                      RESTART_WIDTH)
+        state_leaves = _restart_ended(start, key, state_leaves, params_leaves, ended & due, 1)
+        return state_leaves, [True] * len(state_leaves)
 
     return state_tree.unflatten(start_if_ended(key, state_leaves, params_leaves, ended))
 
@@ -359,7 +370,6 @@ class GridWorld:
         """
         params = self.default_params if params is None else params
         final_obs, state, reward, terminated, truncated = self.step_env(state, action, params)
-        state = _start_where_ended(self.start_episode, key, state, params,
-                                   terminated | truncated)
+        state = _start_where_ended(self, key, state, params, terminated | truncated)
         return self.observe(state), state, reward, terminated, truncated, {
             "final_observation": final_obs}

@@ -207,10 +207,13 @@ def test_a_density_that_leaves_no_path_is_refused_at_reset():
         env.reset(jax.random.key(0), PARAMS.replace(density=1.0))
 
 
-def test_a_batched_step_starts_the_ended_episodes_as_one_environment_does():
+@pytest.mark.parametrize("period", [0, 1, 2])
+def test_a_batched_step_starts_the_ended_episodes_as_one_environment_does(period):
     """vmap(step), which starts only the ended episodes, lane by lane, against step of one
     environment at a time (``lax.map``: a plain ``start_episode(active=ended)``), on a
-    dynamic map (period 1), params shared or batched, and vmap of vmap."""
+    static map (period 0: no start draws a map) and on dynamic ones (period 1: every start
+    does; period 2: some lanes' do, others' not, in one step), params shared or batched,
+    and vmap of vmap."""
     env, lanes, steps = GridWorld(6, 6, generator="iid"), 6, 10
     keys = jax.random.split(jax.random.key(11), (steps, lanes))
     actions = jax.random.randint(jax.random.key(12), (steps, lanes), 0, 4)
@@ -228,17 +231,23 @@ def test_a_batched_step_starts_the_ended_episodes_as_one_environment_does():
             jax.tree_util.tree_map(lambda x: x.reshape((lanes,) + x.shape[2:]), jax.vmap(
                 vmapped, in_axes=(0, 0, 0, None))(*halves((keys, state, actions)), params)))
 
-    params = jax.tree_util.tree_map(jnp.asarray, PARAMS.replace(max_steps=3, dynamic_period=1))
+    params = jax.tree_util.tree_map(jnp.asarray, PARAMS.replace(max_steps=3,
+                                                                 dynamic_period=period))
     _, state = jax.vmap(env.reset, in_axes=(0, None))(
         jax.random.split(jax.random.key(13), lanes), params)
-    ended = 0
+    state = state.replace(episode=state.episode + jnp.arange(lanes) % 2)  # half due at once
+    ended, mixed = 0, False
     for t in range(steps):
+        due = jax.vmap(env.redraw_due, in_axes=(0, None))(state, params)
         expected, batched = every_way(keys[t], state, actions[t], params)
         for got in batched:
             chex.assert_trees_all_equal(got, expected)
         state = expected[1]
-        ended += int((expected[3] | expected[4]).sum())
+        now = expected[3] | expected[4]
+        ended += int(now.sum())
+        mixed |= bool((now & due).any() & (now & ~due).any())
     assert 0 < ended < steps * lanes  # some lanes ended at some steps, not all
+    assert mixed == (period == 2)  # a step starting both kinds, where there are both
 
 
 def test_a_batched_step_can_be_differentiated_in_its_rewards():
