@@ -159,7 +159,8 @@ class _Program:
     def compiled(self, jobs: pool.Jobs, cache: dict, shared_dir: Path | None = None):
         """The compiled pool for chunks of jobs shaped like ``jobs``, and the seconds spent
         compiling it (0 when already compiled); its pieces shared with other processes
-        under ``shared_dir`` (see :class:`executables.SharedExecutables`), where given."""
+        under ``shared_dir`` (see :class:`executables.SharedExecutables`), where given,
+        and kept for later runs, under the program's key and its jobs' shapes and types."""
         height, width = self.points[0].size
         env = self.points[0].env
         key = self.key(jobs.key.shape[0])
@@ -168,7 +169,8 @@ class _Program:
             return cache[key], 0.0
         shared = None
         if shared_dir is not None:
-            digest = hashlib.sha256(repr(key).encode()).hexdigest()[:24]
+            shapes = jax.tree_util.tree_map(lambda x: (x.shape, str(x.dtype)), jobs)
+            digest = hashlib.sha256(repr((key, shapes)).encode()).hexdigest()[:24]
             kept = executables.kept_directory()
             shared = executables.SharedExecutables(
                 shared_dir / digest, kept=None if kept is None else kept / digest)

@@ -8,7 +8,7 @@ import pytest
 
 import reference
 from gridjax import maps
-from gridjax.env import EnvParams, GridWorld
+from gridjax.env import RESTART_WIDTH, EnvParams, GridWorld
 
 MAP = maps.parse("""
     S . . # .
@@ -213,8 +213,8 @@ def test_a_batched_step_starts_the_ended_episodes_as_one_environment_does(period
     environment at a time (``lax.map``: a plain ``start_episode(active=ended)``), on a
     static map (period 0: no start draws a map) and on dynamic ones (period 1: every start
     does; period 2: some lanes' do, others' not, in one step), params shared or batched,
-    and vmap of vmap."""
-    env, lanes, steps = GridWorld(6, 6, generator="iid"), 6, 10
+    and vmap of vmap; more lanes than two batches of starts that draw no map."""
+    env, lanes, steps = GridWorld(6, 6, generator="iid"), 2 * RESTART_WIDTH + 2, 10
     keys = jax.random.split(jax.random.key(11), (steps, lanes))
     actions = jax.random.randint(jax.random.key(12), (steps, lanes), 0, 4)
     halves = lambda tree: jax.tree_util.tree_map(

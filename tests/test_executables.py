@@ -67,6 +67,8 @@ def test_an_executable_from_the_persistent_cache_is_not_shared():
         assert sharable  # compiled, and written to the session's cache
         again, sharable = executables.compile_to_share(triple())  # another jit: the cache's
         assert not sharable
+        for _ in range(2):  # with the cache off, and none written for the next one to find
+            assert executables.compile_to_share(triple(), fresh=True)[1]
     finally:
         jax.config.update("jax_persistent_cache_min_compile_time_secs", least)
     np.testing.assert_array_equal(again(jnp.ones(5)), compiled(jnp.ones(5)))
@@ -87,6 +89,16 @@ def test_executables_are_kept_under_the_persistent_cache_for_what_made_them(tmp_
         monkeypatch.setenv("XLA_FLAGS", os.environ.get("XLA_FLAGS", "") + " --xla_dump_to=x")
         other = executables.kept_directory()
         assert other.parent == kept.parent and other != kept
+        monkeypatch.undo()
+        executables._validity.cache_clear()
+        assert executables.kept_directory() == kept
+        partitionable = jax.config.jax_threefry_partitionable
+        try:  # a JAX setting that changes the random bits a program draws
+            jax.config.update("jax_threefry_partitionable", not partitionable)
+            executables._validity.cache_clear()
+            assert executables.kept_directory() not in (kept, other)
+        finally:
+            jax.config.update("jax_threefry_partitionable", partitionable)
     finally:
         jax.config.update("jax_compilation_cache_dir", cache)
         monkeypatch.undo()
@@ -100,8 +112,9 @@ def test_a_kept_executable_loads_in_a_later_run_and_a_damaged_one_is_dropped(tmp
     first.save(piece, DOUBLE.lower(jnp.zeros(3)).compile(), 2.5)
     later = executables.SharedExecutables(tmp_path / "run 2", kept=tmp_path / "kept")
     assert later.has(piece)
+    assert later.claim(piece)  # and then loads it: the run's others need not wait for it
     loaded, seconds = later.kept_piece(piece)
-    assert seconds == 2.5
+    assert seconds == 2.5 and later.load(piece, wait_s=0) is not None
     np.testing.assert_array_equal(loaded(jnp.arange(3.0)), [0.0, 2.0, 4.0])
     (tmp_path / "kept" / "segment-0.exe").write_bytes(b"not an executable")
     assert later.kept_piece(piece) is None and not (tmp_path / "kept" / "segment-0.exe").exists()

@@ -31,9 +31,10 @@ def reference(tmp_path_factory):
                                   workers=0))
 
 
-@pytest.fixture(scope="module")
+@pytest.fixture
 def cache(tmp_path_factory):
-    """One compilation cache for this module's commands."""
+    """A compilation cache for one test's commands: each test's first compiles its pools,
+    so that its chunks end seconds apart, not all at once from pools kept by another."""
     return str(tmp_path_factory.mktemp("cache"))
 
 

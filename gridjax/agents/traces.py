@@ -107,7 +107,9 @@ def _held(match, value, stored):
     """The ``value`` of the one slot that ``match`` marks (over the last axis), else
     ``stored``. An entry is in one slot at most, so a sum over the slots is that value
     exactly (a −0 comes back as +0, an equal number); XLA's CPU code for a max over the
-    slots is twice as dear per step at 24 and 32 slots (RESULTS.md item 85)."""
+    slots is twice as dear per step at 24 and 32 slots. (XLA fuses other multiply-adds
+    around a sum than around a max: with ``rounding="fused"`` a value may differ in its
+    last bit from what the max gave. RESULTS.md item 85.)"""
     return jnp.where(match.any(axis=-1), jnp.where(match, value, 0).sum(axis=-1), stored)
 
 

@@ -10,7 +10,8 @@ its processes (see :class:`gridjax.workers.Workers`). Where JAX's persistent com
 cache is on, each executable is also kept under it (:func:`kept_directory`), in a folder
 named by everything an executable is valid for besides its program: the machine, the JAX
 and XLA flags that made it, and gridjax's own source. A later run loads its pieces from
-there, neither tracing nor lowering them.
+there without lowering or compiling them (a program's start is still traced, for the
+shapes of its pool). Nothing prunes the folders of older sources.
 """
 
 from __future__ import annotations
@@ -18,6 +19,7 @@ from __future__ import annotations
 import contextlib
 import functools
 import hashlib
+import math
 import os
 import pickle
 import platform
@@ -65,12 +67,20 @@ def compile_to_share(lowered, fresh: bool = False) -> tuple:
 
 @contextlib.contextmanager
 def _persistent_cache_off():
-    was = jax.config.jax_enable_compilation_cache
-    jax.config.update("jax_enable_compilation_cache", False)
+    """JAX's persistent cache neither read nor written. JAX decides once per process
+    whether it uses the cache, so turning it off later only changes the key compiles are
+    looked up under (a key no compile with the cache on writes); writing nothing under it
+    keeps it a miss."""
+    settings = {"jax_enable_compilation_cache": False,
+                "jax_persistent_cache_min_compile_time_secs": math.inf}
+    was = {name: getattr(jax.config, name) for name in settings}
+    for name, value in settings.items():
+        jax.config.update(name, value)
     try:
         yield
     finally:
-        jax.config.update("jax_enable_compilation_cache", was)
+        for name, value in was.items():
+            jax.config.update(name, value)
 
 
 KEPT_FOLDER = "gridjax-executables"
@@ -90,18 +100,22 @@ def kept_directory() -> Path | None:
 
 @functools.cache
 def _validity() -> str:
-    """A digest of gridjax's source, jax and jaxlib, the backend, its devices, the JAX
-    settings that shape a program, ``XLA_FLAGS`` and the processor (its model and
-    features)."""
+    """A digest of gridjax's source, jax and jaxlib, the backend, its devices, JAX's
+    settings (but its caches'), XLA's options and ``XLA_FLAGS``, and the processor (its
+    model and features)."""
     import jaxlib
 
     digest = hashlib.sha256()
     package = Path(__file__).resolve().parents[1]
     for path in sorted(package.rglob("*.py")):
         digest.update(str(path.relative_to(package)).encode() + path.read_bytes())
+    from gridjax.pool import compiler
+
     devices = [(d.platform, d.device_kind) for d in jax.local_devices()]
-    settings = (jax.__version__, jaxlib.__version__, jax.default_backend(), devices,
-                jax.config.jax_enable_x64, jax.config.jax_default_prng_impl,
+    flags = sorted((name, repr(value)) for name, value in jax.config.values.items()
+                   if "cache" not in name)  # x64, the PRNG, promotion, precision, ...
+    settings = (jax.__version__, jaxlib.__version__, jax.default_backend(), devices, flags,
+                compiler.COMPILER_OPTIONS, compiler.ONCE_OPTIONS,
                 os.environ.get("XLA_FLAGS", ""), platform.machine(), _processor())
     digest.update(repr(settings).encode())
     return digest.hexdigest()[:24]
@@ -117,6 +131,13 @@ def _processor() -> str:
     return repr(sorted({line for line in lines if line.split(":")[0].strip() in wanted}))
 
 
+def _write(target: Path, payload: bytes) -> None:
+    """``payload`` written to ``target`` whole or not at all."""
+    partial = target.with_suffix(f".{os.getpid()}.partial")
+    partial.write_bytes(payload)
+    os.replace(partial, target)
+
+
 class SharedExecutables:
     """The pieces of one program, as files in ``directory``: ``<piece>.claim`` (a process
     compiles it), ``<piece>.exe`` (the executable and its compile seconds) or
@@ -129,7 +150,10 @@ class SharedExecutables:
         self.directory.mkdir(parents=True, exist_ok=True)
         self.kept = None if kept is None else Path(kept)
         if self.kept is not None:
-            self.kept.mkdir(parents=True, exist_ok=True)
+            try:
+                self.kept.mkdir(parents=True, exist_ok=True)
+            except OSError:  # keeping is for later runs: none is kept where it cannot be
+                self.kept = None
 
     def _path(self, piece: tuple, suffix: str) -> Path:
         name, index = piece
@@ -169,28 +193,34 @@ class SharedExecutables:
     def save(self, piece: tuple, compiled, seconds: float) -> None:
         """``compiled`` (a ``jax.stages.Compiled``) and the seconds its compile took."""
         payload = pickle.dumps((serialize_executable.serialize(compiled), seconds))
-        targets = [self._path(piece, ".exe")]
+        _write(self._path(piece, ".exe"), payload)
         if self.kept is not None:
-            targets.append(self._kept_path(piece))
-        for target in targets:
-            partial = target.with_suffix(f".{os.getpid()}.partial")
-            partial.write_bytes(payload)
-            os.replace(partial, target)  # whole or not at all
+            try:
+                _write(self._kept_path(piece), payload)
+            except OSError:  # a full or read-only disk: this run goes on without keeping it
+                pass
 
     def kept_piece(self, piece: tuple):
-        """``(compiled, seconds)`` of ``piece`` as an earlier run kept it, or ``None`` (none
+        """``(compiled, seconds)`` of ``piece`` as an earlier run kept it (saved for this
+        run's other processes too, who may wait on this one's claim), or ``None`` (none
         kept, or one that no longer loads: it is then removed)."""
         if self.kept is None:
             return None
         path = self._kept_path(piece)
         try:
-            serialized, seconds = pickle.loads(path.read_bytes())
-            return serialize_executable.deserialize_and_load(*serialized), seconds
+            payload = path.read_bytes()
+            serialized, seconds = pickle.loads(payload)
+            loaded = serialize_executable.deserialize_and_load(*serialized), seconds
         except FileNotFoundError:
             return None
+        except MemoryError:
+            raise
         except Exception:  # written by another JAX, or damaged: compiled again
             path.unlink(missing_ok=True)
             return None
+        if not self._path(piece, ".exe").exists():
+            _write(self._path(piece, ".exe"), payload)
+        return loaded
 
     def give_up(self, piece: tuple) -> None:
         """Say that this process, which claimed ``piece``, will not save it."""
