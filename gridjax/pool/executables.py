@@ -101,21 +101,18 @@ def kept_directory() -> Path | None:
 @functools.cache
 def _validity() -> str:
     """A digest of gridjax's source, jax and jaxlib, the backend, its devices, JAX's
-    settings (but its caches'), XLA's options and ``XLA_FLAGS``, and the processor (its
-    model and features)."""
+    settings (but its caches'), ``XLA_FLAGS`` (with the source, what the pool's XLA
+    options follow from) and the processor (its model and features)."""
     import jaxlib
 
     digest = hashlib.sha256()
     package = Path(__file__).resolve().parents[1]
     for path in sorted(package.rglob("*.py")):
         digest.update(str(path.relative_to(package)).encode() + path.read_bytes())
-    from gridjax.pool import compiler
-
     devices = [(d.platform, d.device_kind) for d in jax.local_devices()]
     flags = sorted((name, repr(value)) for name, value in jax.config.values.items()
                    if "cache" not in name)  # x64, the PRNG, promotion, precision, ...
     settings = (jax.__version__, jaxlib.__version__, jax.default_backend(), devices, flags,
-                compiler.COMPILER_OPTIONS, compiler.ONCE_OPTIONS,
                 os.environ.get("XLA_FLAGS", ""), platform.machine(), _processor())
     digest.update(repr(settings).encode())
     return digest.hexdigest()[:24]
