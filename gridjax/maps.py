@@ -17,6 +17,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from gridjax import bitgrid
 from gridjax.validation import check_range
 
 __all__ = ["check_found", "check_playable", "DEFAULT_MAX_ATTEMPTS", "distance_field", "EMPTY",
@@ -110,19 +111,16 @@ def _spread(reached: jax.Array) -> jax.Array:
     return pad[:-2, 1:-1] | pad[2:, 1:-1] | pad[1:-1, :-2] | pad[1:-1, 2:]
 
 
-def _bfs(passable: jax.Array, sources: jax.Array, stop=None) -> jax.Array:
+def _bfs(passable: jax.Array, sources: jax.Array) -> jax.Array:
     """BFS distances in moves from the nearest source over passable cells, −1 unreachable.
 
-    Expands one ring per iteration, so it takes (largest distance + 1) iterations. ``stop``,
-    a boolean mask, ends the search as soon as any of its cells is reached.
+    Expands one ring per iteration, so it takes (largest distance + 1) iterations.
     """
-    stop = jnp.zeros_like(passable) if stop is None else stop
     reached = sources & passable
     dist = jnp.where(reached, 0, -1).astype(jnp.int32)
 
     def cond(carry):
-        _, reached, frontier, _ = carry
-        return frontier.any() & ~(reached & stop).any()
+        return carry[2].any()
 
     def body(carry):
         dist, reached, frontier, d = carry
@@ -157,11 +155,24 @@ def optimal_distance(grid: jax.Array) -> jax.Array:
 
     With one start cell this is the listing's answer. With several the listing can overstate
     it (its passes lock a cell's distance when first reached, from whichever start reaches
-    it first in scan order); this gives the true shortest distance."""
+    it first in scan order); this gives the true shortest distance. The rings grow over
+    packed rows (:mod:`gridjax.bitgrid`) and stop at the goal."""
     grid = jnp.asarray(grid)
     chex.assert_rank(grid, 2)
-    dist = _bfs(grid != OBSTACLE, grid == START, stop=grid == GOAL)
-    return jnp.max(jnp.where(grid == GOAL, dist, -1))
+    passable, goal = bitgrid.pack(grid != OBSTACLE), bitgrid.pack(grid == GOAL)
+
+    def cond(carry):
+        reached, frontier, _ = carry
+        return frontier.any() & ~(reached & goal).any()
+
+    def body(carry):
+        reached, frontier, moves = carry
+        new = bitgrid.spread(frontier) & passable & ~reached
+        return reached | new, new, moves + 1
+
+    reached = bitgrid.pack(grid == START) & passable
+    reached, _, moves = jax.lax.while_loop(cond, body, (reached, reached, jnp.int32(0)))
+    return jnp.where((reached & goal).any(), moves, -1)
 
 
 # ----------------------------------------------------------------------------- generators
@@ -187,7 +198,8 @@ def fill_target(height: int, width: int, density):
 
 
 def _blob_obstacles(key, height: int, width: int, density) -> jax.Array:
-    """One fill of A.2.2's loop: square blobs until ``H·W·density`` cells are filled.
+    """One fill of A.2.2's loop: square blobs until ``H·W·density`` cells are filled; the
+    obstacles packed (:mod:`gridjax.bitgrid`).
 
     Each blob: a corner chosen uniformly, a size ``b`` uniform in 1..ceil(H·W·density/16),
     and the (⌊√b⌋+1)² square from that corner (clipped at the far edges) filled; only cells
@@ -195,7 +207,7 @@ def _blob_obstacles(key, height: int, width: int, density) -> jax.Array:
     """
     dtype = jnp.result_type(float)
     n_fill, max_blob = fill_target(height, width, density)
-    rows, cols = np.indices((height, width))
+    rows = np.arange(height)
     max_blobs = 16 * height * width  # a fill needs far fewer; bounds a pathological draw
 
     def cond(carry):
@@ -204,31 +216,39 @@ def _blob_obstacles(key, height: int, width: int, density) -> jax.Array:
 
     def body(carry):
         key, mask, filled, blobs = carry
-        key, k_row, k_col, k_size = jax.random.split(key, 4)
-        row = jnp.floor(jax.random.uniform(k_row, dtype=dtype) * height)
-        col = jnp.floor(jax.random.uniform(k_col, dtype=dtype) * width)
-        size = jnp.floor(jax.random.uniform(k_size, dtype=dtype) * max_blob + 1)
+        key, *draws = jax.random.split(key, 4)
+        u_row, u_col, u_size = _uniforms(jnp.stack(draws), dtype)
+        row, col = jnp.floor(u_row * height), jnp.floor(u_col * width)
+        size = jnp.floor(u_size * max_blob + 1)
         side = jnp.floor(jnp.sqrt(size))
-        square = ((rows >= row) & (rows <= row + side) & (cols >= col) & (cols <= col + side))
-        new = square & ~mask
-        return key, mask | square, filled + new.sum(dtype=jnp.int32), blobs + 1
+        span = bitgrid.column_span(col.astype(jnp.int32), (col + side).astype(jnp.int32), width)
+        square = jnp.where(((rows >= row) & (rows <= row + side))[:, None], span, 0)
+        return key, mask | square, filled + bitgrid.count(square & ~mask), blobs + 1
 
-    init = (key, jnp.zeros((height, width), bool), jnp.int32(0), jnp.int32(0))
+    init = (key, jnp.zeros((height, bitgrid.words(width)), jnp.uint32), jnp.int32(0),
+            jnp.int32(0))
     _, mask, _, _ = jax.lax.while_loop(cond, body, init)
     return mask
 
 
 def _iid_obstacles(key, height: int, width: int, density) -> jax.Array:
-    """Each cell an obstacle independently with probability ``density``."""
-    return jax.random.uniform(key, (height, width)) < density
+    """Each cell an obstacle independently with probability ``density``; packed."""
+    return bitgrid.pack(jax.random.uniform(key, (height, width)) < density)
 
 
 _OBSTACLE_FILLS = {"blob": _blob_obstacles, "iid": _iid_obstacles}
 
 
+def _uniforms(keys, dtype) -> jax.Array:
+    """``jax.random.uniform(k)`` for each of ``keys``, the same numbers in one hash call:
+    on the CPU every call is a loop of its own (benchmarks/RESULTS.md item 90)."""
+    return jax.vmap(lambda k: jax.random.uniform(k, dtype=dtype))(keys)
+
+
 def _random_cell(key, height: int, width: int) -> jax.Array:
-    return jnp.stack([jax.random.randint(k, (), 0, n, dtype=jnp.int32)
-                      for k, n in zip(jax.random.split(key), (height, width))])
+    """A cell drawn uniformly: ``randint`` of each split key below the height, the width."""
+    draw = lambda k, n: jax.random.randint(k, (), 0, n, dtype=jnp.int32)
+    return jax.vmap(draw)(jax.random.split(key), jnp.array([height, width], jnp.int32))
 
 
 def sample_map(key, height: int, width: int, density, start=None, goal=None, *,
@@ -247,29 +267,40 @@ def sample_map(key, height: int, width: int, density, start=None, goal=None, *,
         raise ValueError(f"generator: {generator!r} is not one of {GENERATORS}")
     fill = _OBSTACLE_FILLS[generator]
     rows, cols = np.indices((height, width))
+    cell = lambda at: jnp.where((np.arange(height) == at[0])[:, None],
+                                bitgrid.column_span(at[1], at[1], width), 0)
+    in_map = bitgrid.column_span(0, width - 1, width)
 
     def attempt(key):
+        """An attempt's obstacles (packed), start and goal, and whether it has a path: the
+        start cell (unless the goal overwrote it) reaches the goal (A.2.3's test)."""
         k_fill, k_start, k_goal = jax.random.split(key, 3)
         s = _random_cell(k_start, height, width) if start is None else jnp.asarray(start)
         g = _random_cell(k_goal, height, width) if goal is None else jnp.asarray(goal)
-        grid = jnp.where(fill(k_fill, height, width, density), OBSTACLE, EMPTY)
-        grid = jnp.where((rows == s[0]) & (cols == s[1]), START, grid)
-        grid = jnp.where((rows == g[0]) & (cols == g[1]), GOAL, grid).astype(jnp.int8)
-        return grid, optimal_distance(grid) >= 0
+        s, g = s.astype(jnp.int32), g.astype(jnp.int32)
+        obstacles = fill(k_fill, height, width, density)
+        passable = (~obstacles & in_map) | cell(s) | cell(g)
+        reached = bitgrid.fill_reachable(passable, cell(s) & ~cell(g), cell(g))
+        return obstacles, s, g, (reached & cell(g)).any()
 
     def cond(carry):
-        _, _, attempts, found = carry
+        *_, attempts, found = carry
         return active & ~found & (attempts < max_attempts)
 
     def body(carry):
-        key, _, attempts, _ = carry
+        key, *_, attempts, _ = carry
         key, k_attempt = jax.random.split(key)
-        grid, found = attempt(k_attempt)
-        return key, grid, attempts + 1, found
+        obstacles, s, g, found = attempt(k_attempt)
+        return key, obstacles, s, g, attempts + 1, found
 
-    init = (key, jnp.zeros((height, width), jnp.int8), jnp.int32(0), jnp.asarray(False))
-    _, grid, attempts, found = jax.lax.while_loop(cond, body, init)
-    return MapSample(grid, attempts, found)
+    no_cell = jnp.zeros(2, jnp.int32)
+    init = (key, jnp.zeros((height, bitgrid.words(width)), jnp.uint32), no_cell, no_cell,
+            jnp.int32(0), jnp.asarray(False))
+    _, obstacles, s, g, attempts, found = jax.lax.while_loop(cond, body, init)
+    grid = jnp.where(bitgrid.unpack(obstacles, width), OBSTACLE, EMPTY)
+    grid = jnp.where((rows == s[0]) & (cols == s[1]), START, grid)
+    grid = jnp.where((rows == g[0]) & (cols == g[1]), GOAL, grid).astype(jnp.int8)
+    return MapSample(jnp.where(attempts > 0, grid, jnp.int8(0)), attempts, found)
 
 
 def random_map(key, height: int, width: int, density, start=None, goal=None, *,

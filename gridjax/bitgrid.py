@@ -1,0 +1,139 @@
+"""Boolean grids packed 32 cells to a word, for the map generator's inner loops (A.2.2).
+
+A grid ``bool[H, W]`` is held as ``uint32[H, ceil(W / 32)]``: column ``c`` is bit ``c % 32``
+of word ``c // 32``, and the bits past column ``W − 1`` are 0. Filling a blob, counting the
+filled cells and finding whether one cell can reach another then cost a few word operations
+a row where the cell-by-cell forms cost a few a cell (benchmarks/RESULTS.md item 90).
+Every function is pure and jittable; the grid's width is the only static argument.
+"""
+
+from __future__ import annotations
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+__all__ = ["column_span", "count", "fill_reachable", "pack", "spread", "unpack", "WORD",
+           "words"]
+
+WORD = 32
+"""Cells a word holds."""
+
+_ONES = np.uint32(0xFFFFFFFF)
+
+
+def words(width: int) -> int:
+    """Words a row of ``width`` cells takes."""
+    return -(-width // WORD)
+
+
+def pack(grid: jax.Array) -> jax.Array:
+    """``bool[..., H, W]`` as ``uint32[..., H, words(W)]``."""
+    width = grid.shape[-1]
+    padded = jnp.pad(grid, [(0, 0)] * (grid.ndim - 1) + [(0, words(width) * WORD - width)])
+    bits = padded.reshape(grid.shape[:-1] + (words(width), WORD)).astype(jnp.uint32)
+    weights = jnp.left_shift(jnp.uint32(1), jnp.arange(WORD, dtype=jnp.uint32))
+    return (bits * weights).sum(axis=-1, dtype=jnp.uint32)  # distinct bits: the sum is an or
+
+
+def unpack(packed: jax.Array, width: int) -> jax.Array:
+    """``uint32[..., H, words(W)]`` back to ``bool[..., H, W]``."""
+    shifts = jnp.arange(WORD, dtype=jnp.uint32)
+    bits = jnp.right_shift(packed[..., None], shifts) & 1
+    return bits.reshape(packed.shape[:-1] + (-1,))[..., :width].astype(bool)
+
+
+def column_span(first, last, width: int) -> jax.Array:
+    """The row ``uint32[words(W)]`` whose columns ``first`` … ``last`` (int32, inclusive)
+    are set, clipped to the grid; empty when ``last < first``."""
+    starts = jnp.arange(words(width), dtype=jnp.int32) * WORD
+    low = jnp.clip(first - starts, 0, WORD)
+    high = jnp.clip(jnp.minimum(last + 1, width) - starts, low, WORD)
+    below = lambda n: jnp.where(n >= WORD, _ONES,
+                                jnp.left_shift(jnp.uint32(1), n.astype(jnp.uint32)) - 1)
+    return below(high) & ~below(low)
+
+
+def count(packed: jax.Array) -> jax.Array:
+    """Cells set in a packed grid (int32)."""
+    return jax.lax.population_count(packed).sum(dtype=jnp.int32)
+
+
+def _east(x: jax.Array, n: int) -> jax.Array:
+    """Every cell moved ``n`` (static, 0 < n) columns east, those pushed past the grid lost."""
+    shifted = jnp.pad(x, [(0, 0)] * (x.ndim - 1) + [(n // WORD + 1, 0)])
+    bits = n % WORD
+    here, below = shifted[..., 1:x.shape[-1] + 1], shifted[..., :x.shape[-1]]
+    if bits == 0:
+        return here
+    return jnp.left_shift(here, np.uint32(bits)) | jnp.right_shift(below, np.uint32(WORD - bits))
+
+
+def _west(x: jax.Array, n: int) -> jax.Array:
+    """Every cell moved ``n`` (static, 0 < n) columns west, those pushed past column 0 lost."""
+    shifted = jnp.pad(x, [(0, 0)] * (x.ndim - 1) + [(0, n // WORD + 1)])
+    first = n // WORD
+    bits = n % WORD
+    here, above = shifted[..., first:first + x.shape[-1]], shifted[..., first + 1:]
+    above = above[..., :x.shape[-1]]
+    if bits == 0:
+        return here
+    return jnp.right_shift(here, np.uint32(bits)) | jnp.left_shift(above, np.uint32(WORD - bits))
+
+
+def _south(x: jax.Array, n: int) -> jax.Array:
+    """Every cell moved ``n`` rows south (row + n)."""
+    return jnp.pad(x, [(0, 0)] * (x.ndim - 2) + [(n, 0), (0, 0)])[..., :x.shape[-2], :]
+
+
+def _north(x: jax.Array, n: int) -> jax.Array:
+    """Every cell moved ``n`` rows north (row − n)."""
+    return jnp.pad(x, [(0, 0)] * (x.ndim - 2) + [(0, n), (0, 0)])[..., n:, :]
+
+
+def spread(reached: jax.Array) -> jax.Array:
+    """The cells next to (4-neighbourhood) a reached cell, as one BFS ring grows.
+
+    Cells pushed past the last column land in the padding bits; mask with the passable
+    grid, whose padding bits are 0."""
+    return _north(reached, 1) | _south(reached, 1) | _east(reached, 1) | _west(reached, 1)
+
+
+def _run_fill(reached, passable, toward, length: int):
+    """``reached`` grown along runs of passable cells in one direction, to any distance:
+    Kogge–Stone doubling, one shift of 1, 2, 4, … cells a step (``length`` cells in all)."""
+    through = passable
+    step = 1
+    while step < length:
+        reached = reached | (through & toward(reached, step))
+        through = through & toward(through, step)
+        step *= 2
+    return reached
+
+
+def fill_reachable(passable: jax.Array, sources: jax.Array, stop: jax.Array) -> jax.Array:
+    """The passable cells (4-neighbourhood) reachable from the passable ``sources``, or a
+    subset holding a ``stop`` cell as soon as one is reached; all three packed ``[H, Wd]``.
+
+    Each round fills along whole rows, then whole columns, of passable cells, so it takes as
+    many rounds as the paths take turns, not as many as they take moves."""
+    height, width = passable.shape[-2], passable.shape[-1] * WORD
+
+    def grow(reached):
+        for toward in (_east, _west):
+            reached = _run_fill(reached, passable, toward, width)
+        for toward in (_south, _north):
+            reached = _run_fill(reached, passable, toward, height)
+        return reached
+
+    def cond(carry):
+        reached, before = carry
+        return jnp.any(reached != before) & ~jnp.any(reached & stop)
+
+    def body(carry):
+        reached, _ = carry
+        return grow(reached), reached
+
+    reached = sources & passable
+    reached, _ = jax.lax.while_loop(cond, body, (grow(reached), reached))
+    return reached
