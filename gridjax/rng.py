@@ -5,17 +5,26 @@ This implementation (a JAX PRNG impl, so ``jax.random`` functions take its keys 
 derives every number by hashing (key, counter) with Wellons's ``lowbias32`` integer hash
 applied in two rounds over a 64-bit key; it is deterministic on every backend and about
 ten times cheaper. It is a statistical generator for simulation, not a cryptographic one.
+
+Threefry stays everywhere else (maps, an environment's own keys), and on the CPU gridjax has
+JAX lower it unrolled (:func:`unroll_threefry`).
 """
 
 from __future__ import annotations
 
 import math
+import os
+from functools import partial
 
 import jax
 import jax.numpy as jnp
 from jax.extend.random import define_prng_impl
 
-__all__ = ["HASH", "hash_key"]
+__all__ = ["HASH", "hash_key", "THREEFRY_VARIABLE", "unroll_threefry"]
+
+THREEFRY_VARIABLE = "GRIDJAX_THREEFRY"
+"""The environment variable that chooses threefry's CPU lowering: ``unrolled`` (the
+default) or ``rolled`` (JAX's own)."""
 
 _GOLDEN = 0x9E3779B9
 _SPLIT, _FOLD, _BITS = 0x85EBCA6B, 0xC2B2AE35, 0x27D4EB2F  # domain constants
@@ -75,3 +84,30 @@ HASH = define_prng_impl(key_shape=(2,), seed=_seed, split=_split, random_bits=_r
 def hash_key(key) -> jax.Array:
     """The hash-PRNG key holding the same 64 bits as the threefry ``key``."""
     return jax.random.wrap_key_data(jax.random.key_data(key), impl=HASH)
+
+
+def unroll_threefry() -> bool:
+    """Have JAX lower its threefry hash unrolled on the CPU, as it does on every other
+    backend; returns whether it did.
+
+    JAX's CPU lowering is a loop of five rounds, to compile faster; XLA runs each round's
+    operations as tasks of their own, which, where a batch is small (an environment's
+    episode starts, a map's blobs), costs several times the hash itself (benchmarks/
+    RESULTS.md item 91). The numbers are the same either way. :data:`THREEFRY_VARIABLE`
+    set to ``rolled`` keeps JAX's lowering; the unrolled one is not applied either where
+    this JAX lacks it. Called when gridjax is imported; it applies to every function
+    lowered afterwards, gridjax's or not."""
+    choice = os.environ.get(THREEFRY_VARIABLE, "unrolled")
+    if choice not in ("unrolled", "rolled"):
+        raise ValueError(f"{THREEFRY_VARIABLE}: {choice!r} is not one of 'unrolled', 'rolled'")
+    if choice == "rolled":
+        return False
+    try:
+        from jax._src.random import threefry2x32
+        from jax.interpreters import mlir
+        lowering = threefry2x32._threefry2x32_lowering
+    except (ImportError, AttributeError):
+        return False
+    rule = mlir.lower_fun(partial(lowering, use_rolled_loops=False), multiple_results=True)
+    mlir.register_lowering(threefry2x32.threefry2x32_p, rule, platform="cpu")
+    return True

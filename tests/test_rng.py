@@ -1,9 +1,16 @@
 """The hash PRNG of the lanes' per-step keys: uniform, independent across fold-ins and
-splits, deterministic, and usable by every jax.random function the agents call."""
+splits, deterministic, and usable by every jax.random function the agents call; and
+threefry lowered unrolled on the CPU, to the same numbers as JAX's own lowering."""
+
+import json
+import os
+import subprocess
+import sys
 
 import jax
 import jax.numpy as jnp
 import numpy as np
+import pytest
 from scipy import stats
 
 from gridjax import rng
@@ -40,3 +47,32 @@ def test_the_same_key_gives_the_same_numbers_and_others_differ():
         wide = np.asarray(jax.random.uniform(rng.hash_key(jax.random.key(5)), (1000,),
                                              dtype=jnp.float64))
         assert wide.dtype == np.float64 and 0 <= wide.min() and wide.max() < 1
+
+
+THREEFRY_DRAWS = """
+import json, jax, gridjax
+keys = jax.random.split(jax.random.key(7), 5)
+draw = jax.jit(jax.vmap(lambda k: jax.random.uniform(k, (3,))))
+rolled = "while" in draw.lower(keys).compile().as_text()
+print(json.dumps({"rolled": rolled, "draws": draw(keys).tolist(),
+                  "bits": jax.random.bits(jax.random.split(keys[0])[1], (4,)).tolist()}))
+"""
+
+
+@pytest.mark.parametrize("choice", ["unrolled", "rolled"])
+def test_threefry_lowered_unrolled_or_rolled_gives_the_same_numbers(choice):
+    env = {**os.environ, rng.THREEFRY_VARIABLE: choice}
+    ran = subprocess.run([sys.executable, "-c", THREEFRY_DRAWS], env=env, capture_output=True,
+                         text=True, timeout=120, check=True)
+    figures = json.loads(ran.stdout.splitlines()[-1])
+    assert figures["rolled"] == (choice == "rolled")
+    keys = jax.random.split(jax.random.key(7), 5)
+    here = np.asarray(jax.vmap(lambda k: jax.random.uniform(k, (3,)))(keys))
+    np.testing.assert_array_equal(np.asarray(figures["draws"], np.float32), here)
+    assert figures["bits"] == jax.random.bits(jax.random.split(keys[0])[1], (4,)).tolist()
+
+
+def test_a_threefry_choice_other_than_rolled_or_unrolled_is_refused(monkeypatch):
+    monkeypatch.setenv(rng.THREEFRY_VARIABLE, "fast")
+    with pytest.raises(ValueError, match="GRIDJAX_THREEFRY: 'fast' is not one of"):
+        rng.unroll_threefry()

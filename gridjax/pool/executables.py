@@ -102,7 +102,8 @@ def kept_directory() -> Path | None:
 def _validity() -> str:
     """A digest of gridjax's source, jax and jaxlib, the backend, its devices, JAX's
     settings (but its caches'), ``XLA_FLAGS`` (with the source, what the pool's XLA
-    options follow from) and the processor (its model and features)."""
+    options follow from), threefry's lowering (``GRIDJAX_THREEFRY``, :mod:`gridjax.rng`)
+    and the processor (its model and features)."""
     import jaxlib
 
     digest = hashlib.sha256()
@@ -113,7 +114,8 @@ def _validity() -> str:
     flags = sorted((name, repr(value)) for name, value in jax.config.values.items()
                    if "cache" not in name)  # x64, the PRNG, promotion, precision, ...
     settings = (jax.__version__, jaxlib.__version__, jax.default_backend(), devices, flags,
-                os.environ.get("XLA_FLAGS", ""), platform.machine(), _processor())
+                os.environ.get("XLA_FLAGS", ""), os.environ.get("GRIDJAX_THREEFRY", ""),
+                platform.machine(), _processor())
     digest.update(repr(settings).encode())
     return digest.hexdigest()[:24]
 
