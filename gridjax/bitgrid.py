@@ -99,32 +99,16 @@ def spread(reached: jax.Array) -> jax.Array:
     return _north(reached, 1) | _south(reached, 1) | _east(reached, 1) | _west(reached, 1)
 
 
-def _run_fill(reached, passable, toward, length: int):
-    """``reached`` grown along runs of passable cells in one direction, to any distance:
-    Kogge–Stone doubling, one shift of 1, 2, 4, … cells a step (``length`` cells in all)."""
-    through = passable
-    step = 1
-    while step < length:
-        reached = reached | (through & toward(reached, step))
-        through = through & toward(through, step)
-        step *= 2
-    return reached
-
-
 def fill_reachable(passable: jax.Array, sources: jax.Array, stop: jax.Array) -> jax.Array:
     """The passable cells (4-neighbourhood) reachable from the passable ``sources``, or a
     subset holding a ``stop`` cell as soon as one is reached; all three packed ``[H, Wd]``.
 
-    Each round fills along whole rows, then whole columns, of passable cells, so it takes as
-    many rounds as the paths take turns, not as many as they take moves."""
-    height, width = passable.shape[-2], passable.shape[-1] * WORD
+    One ring a round, as a BFS without its distances. (Filling whole rows and columns a
+    round, by shifts of 1, 2, 4, … cells, takes fewer rounds but compiled twice as long,
+    for no faster a map: benchmarks/RESULTS.md item 90.)"""
 
     def grow(reached):
-        for toward in (_east, _west):
-            reached = _run_fill(reached, passable, toward, width)
-        for toward in (_south, _north):
-            reached = _run_fill(reached, passable, toward, height)
-        return reached
+        return reached | (spread(reached) & passable)
 
     def cond(carry):
         reached, before = carry
