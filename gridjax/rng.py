@@ -7,7 +7,7 @@ applied in two rounds over a 64-bit key; it is deterministic on every backend an
 ten times cheaper. It is a statistical generator for simulation, not a cryptographic one.
 
 Threefry stays everywhere else (maps, an environment's own keys), and on the CPU gridjax has
-JAX lower it unrolled (:func:`unroll_threefry`).
+JAX lower it unrolled (:func:`lower_threefry`).
 """
 
 from __future__ import annotations
@@ -20,7 +20,7 @@ import jax
 import jax.numpy as jnp
 from jax.extend.random import define_prng_impl
 
-__all__ = ["HASH", "hash_key", "THREEFRY_VARIABLE", "unroll_threefry"]
+__all__ = ["HASH", "hash_key", "lower_threefry", "THREEFRY_VARIABLE"]
 
 THREEFRY_VARIABLE = "GRIDJAX_THREEFRY"
 """The environment variable that chooses threefry's CPU lowering: ``unrolled`` (the
@@ -86,28 +86,32 @@ def hash_key(key) -> jax.Array:
     return jax.random.wrap_key_data(jax.random.key_data(key), impl=HASH)
 
 
-def unroll_threefry() -> bool:
-    """Have JAX lower its threefry hash unrolled on the CPU, as it does on every other
-    backend; returns whether it did.
 
-    JAX's CPU lowering is a loop of five rounds, to compile faster; XLA runs each round's
-    operations as tasks of their own, which, where a batch is small (an environment's
-    episode starts, a map's blobs), costs several times the hash itself (benchmarks/
-    RESULTS.md item 91). The numbers are the same either way. :data:`THREEFRY_VARIABLE`
-    set to ``rolled`` keeps JAX's lowering; the unrolled one is not applied either where
-    this JAX lacks it. Called when gridjax is imported; it applies to every function
-    lowered afterwards, gridjax's or not."""
-    choice = os.environ.get(THREEFRY_VARIABLE, "unrolled")
-    if choice not in ("unrolled", "rolled"):
-        raise ValueError(f"{THREEFRY_VARIABLE}: {choice!r} is not one of 'unrolled', 'rolled'")
-    if choice == "rolled":
-        return False
+def lower_threefry(unrolled: bool | None = None) -> bool:
+    """Choose how JAX lowers its threefry hash on the CPU in every function lowered from now
+    on, gridjax's or not: ``unrolled``, as JAX lowers it on every other backend, or rolled,
+    JAX's CPU default, a loop of five rounds that compiles faster. ``None`` reads
+    :data:`THREEFRY_VARIABLE` (unrolled unless it says ``rolled``). Returns whether the
+    lowering is unrolled now (never where this JAX lacks the unrolled one).
+
+    The numbers are the same either way. Where XLA runs each operation as a task of its
+    own (a process without XLA's small-loop flag, such as a user's), the rolled loop costs
+    several times the hash wherever a batch is small: an environment's episode starts, a
+    map's blobs (benchmarks/RESULTS.md item 91). gridjax unrolls it when imported; its sweep
+    workers, whose loops run as one kernel, roll it back."""
+    if unrolled is None:
+        choice = os.environ.get(THREEFRY_VARIABLE, "unrolled")
+        if choice not in ("unrolled", "rolled"):
+            raise ValueError(f"{THREEFRY_VARIABLE}: {choice!r} is not one of 'unrolled', "
+                             f"'rolled'")
+        unrolled = choice == "unrolled"
     try:
         from jax._src.random import threefry2x32
         from jax.interpreters import mlir
         lowering = threefry2x32._threefry2x32_lowering
     except (ImportError, AttributeError):
         return False
-    rule = mlir.lower_fun(partial(lowering, use_rolled_loops=False), multiple_results=True)
+    rule = mlir.lower_fun(partial(lowering, use_rolled_loops=not unrolled),
+                          multiple_results=True)
     mlir.register_lowering(threefry2x32.threefry2x32_p, rule, platform="cpu")
-    return True
+    return unrolled

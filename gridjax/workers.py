@@ -18,7 +18,7 @@ from typing import Callable
 
 import jax
 
-from gridjax import pool
+from gridjax import pool, rng
 
 __all__ = ["START_METHOD", "Workers", "become", "default_workers", "jax_settings", "local",
            "peak_rss_mb"]
@@ -96,8 +96,10 @@ def become(messages, settings: dict, xla_flags: str, shared: Path | None) -> Non
     ``xla_flags`` (the ``XLA_FLAGS`` of the process that made the workers, not those of a
     fork server started before) and XLA's small loops emitted as one kernel
     (:data:`pool.SMALL_LOOPS_FLAG`), takes the driver's JAX ``settings``, and sends
-    progress to ``messages`` (see :func:`local`)."""
+    progress to ``messages`` (see :func:`local`). Its threefry is lowered rolled, as JAX
+    lowers it: in one kernel, unrolled buys nothing and compiles longer (:mod:`gridjax.rng`)."""
     os.environ["XLA_FLAGS"] = pool.with_small_loops(xla_flags)
+    rng.lower_threefry(unrolled=False)
     for name, value in settings.items():
         jax.config.update(name, value)
     _worker.update(messages=messages, cache={}, shared=shared)

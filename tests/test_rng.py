@@ -75,4 +75,26 @@ def test_threefry_lowered_unrolled_or_rolled_gives_the_same_numbers(choice):
 def test_a_threefry_choice_other_than_rolled_or_unrolled_is_refused(monkeypatch):
     monkeypatch.setenv(rng.THREEFRY_VARIABLE, "fast")
     with pytest.raises(ValueError, match="GRIDJAX_THREEFRY: 'fast' is not one of"):
-        rng.unroll_threefry()
+        rng.lower_threefry()
+
+
+def test_threefry_lowering_can_be_rolled_back_and_unrolled_again():
+    # a function lowered once keeps its lowering: each check lowers a new one
+    draw = lambda: jax.jit(lambda k: jax.random.uniform(k, (3,)))
+    rolled = lambda: "while" in draw().lower(jax.random.key(1)).compile().as_text()
+    try:
+        assert rng.lower_threefry(unrolled=False) is False and rolled()
+        before = np.asarray(draw()(jax.random.key(1)))
+    finally:
+        assert rng.lower_threefry(unrolled=True) is True
+    assert not rolled()
+    np.testing.assert_array_equal(draw()(jax.random.key(1)), before)
+
+
+def test_a_sweep_worker_lowers_threefry_rolled():
+    code = ("import jax, gridjax.workers as workers; workers.become(None, {}, '', None); "
+            "draw = jax.jit(lambda k: jax.random.uniform(k, (3,))); "
+            "print('while' in draw.lower(jax.random.key(0)).compile().as_text())")
+    ran = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                         timeout=120, check=True)
+    assert ran.stdout.split()[-1] == "True"
