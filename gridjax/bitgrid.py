@@ -59,36 +59,26 @@ def count(packed: jax.Array) -> jax.Array:
     return jax.lax.population_count(packed).sum(dtype=jnp.int32)
 
 
-def _east(x: jax.Array, n: int) -> jax.Array:
-    """Every cell moved ``n`` (static, 0 < n) columns east, those pushed past the grid lost."""
-    shifted = jnp.pad(x, [(0, 0)] * (x.ndim - 1) + [(n // WORD + 1, 0)])
-    bits = n % WORD
-    here, below = shifted[..., 1:x.shape[-1] + 1], shifted[..., :x.shape[-1]]
-    if bits == 0:
-        return here
-    return jnp.left_shift(here, np.uint32(bits)) | jnp.right_shift(below, np.uint32(WORD - bits))
+def _east(x: jax.Array) -> jax.Array:
+    """Every cell moved one column east; a word's top bit carries into the next word."""
+    below = jnp.pad(x, [(0, 0)] * (x.ndim - 1) + [(1, 0)])[..., :-1]
+    return jnp.left_shift(x, np.uint32(1)) | jnp.right_shift(below, np.uint32(WORD - 1))
 
 
-def _west(x: jax.Array, n: int) -> jax.Array:
-    """Every cell moved ``n`` (static, 0 < n) columns west, those pushed past column 0 lost."""
-    shifted = jnp.pad(x, [(0, 0)] * (x.ndim - 1) + [(0, n // WORD + 1)])
-    first = n // WORD
-    bits = n % WORD
-    here, above = shifted[..., first:first + x.shape[-1]], shifted[..., first + 1:]
-    above = above[..., :x.shape[-1]]
-    if bits == 0:
-        return here
-    return jnp.right_shift(here, np.uint32(bits)) | jnp.left_shift(above, np.uint32(WORD - bits))
+def _west(x: jax.Array) -> jax.Array:
+    """Every cell moved one column west; a word's bottom bit carries into the word before."""
+    above = jnp.pad(x, [(0, 0)] * (x.ndim - 1) + [(0, 1)])[..., 1:]
+    return jnp.right_shift(x, np.uint32(1)) | jnp.left_shift(above, np.uint32(WORD - 1))
 
 
-def _south(x: jax.Array, n: int) -> jax.Array:
-    """Every cell moved ``n`` rows south (row + n)."""
-    return jnp.pad(x, [(0, 0)] * (x.ndim - 2) + [(n, 0), (0, 0)])[..., :x.shape[-2], :]
+def _south(x: jax.Array) -> jax.Array:
+    """Every cell moved one row south (row + 1)."""
+    return jnp.pad(x, [(0, 0)] * (x.ndim - 2) + [(1, 0), (0, 0)])[..., :-1, :]
 
 
-def _north(x: jax.Array, n: int) -> jax.Array:
-    """Every cell moved ``n`` rows north (row − n)."""
-    return jnp.pad(x, [(0, 0)] * (x.ndim - 2) + [(0, n), (0, 0)])[..., n:, :]
+def _north(x: jax.Array) -> jax.Array:
+    """Every cell moved one row north (row − 1)."""
+    return jnp.pad(x, [(0, 0)] * (x.ndim - 2) + [(0, 1), (0, 0)])[..., 1:, :]
 
 
 def spread(reached: jax.Array) -> jax.Array:
@@ -96,7 +86,7 @@ def spread(reached: jax.Array) -> jax.Array:
 
     Cells pushed past the last column land in the padding bits; mask with the passable
     grid, whose padding bits are 0."""
-    return _north(reached, 1) | _south(reached, 1) | _east(reached, 1) | _west(reached, 1)
+    return _north(reached) | _south(reached) | _east(reached) | _west(reached)
 
 
 def fill_reachable(passable: jax.Array, sources: jax.Array, stop: jax.Array) -> jax.Array:

@@ -7,11 +7,12 @@ applied in two rounds over a 64-bit key; it is deterministic on every backend an
 ten times cheaper. It is a statistical generator for simulation, not a cryptographic one.
 
 Threefry stays everywhere else (maps, an environment's own keys), and on the CPU gridjax has
-JAX lower it unrolled (:func:`lower_threefry`).
+JAX lower it unrolled but in its sweep workers (:func:`lower_threefry`).
 """
 
 from __future__ import annotations
 
+import inspect
 import math
 import os
 from functools import partial
@@ -86,13 +87,13 @@ def hash_key(key) -> jax.Array:
     return jax.random.wrap_key_data(jax.random.key_data(key), impl=HASH)
 
 
-
 def lower_threefry(unrolled: bool | None = None) -> bool:
-    """Choose how JAX lowers its threefry hash on the CPU in every function lowered from now
-    on, gridjax's or not: ``unrolled``, as JAX lowers it on every other backend, or rolled,
+    """Choose how JAX lowers its threefry hash on the CPU in every function not yet compiled,
+    gridjax's or not: ``unrolled``, as JAX lowers it on every other backend, or rolled,
     JAX's CPU default, a loop of five rounds that compiles faster. ``None`` reads
-    :data:`THREEFRY_VARIABLE` (unrolled unless it says ``rolled``). Returns whether the
-    lowering is unrolled now (never where this JAX lacks the unrolled one).
+    :data:`THREEFRY_VARIABLE` (unrolled unless it says ``rolled``; any other value is
+    refused). Returns whether the lowering is unrolled now: never where this JAX's
+    threefry lowering is not the one gridjax knows, which is then left as it is.
 
     The numbers are the same either way. Where XLA runs each operation as a task of its
     own (a process without XLA's small-loop flag, such as a user's), the rolled loop costs
@@ -108,10 +109,12 @@ def lower_threefry(unrolled: bool | None = None) -> bool:
     try:
         from jax._src.random import threefry2x32
         from jax.interpreters import mlir
-        lowering = threefry2x32._threefry2x32_lowering
+        lowering, primitive = threefry2x32._threefry2x32_lowering, threefry2x32.threefry2x32_p
+        if "use_rolled_loops" not in inspect.signature(lowering).parameters:
+            return False
     except (ImportError, AttributeError):
         return False
     rule = mlir.lower_fun(partial(lowering, use_rolled_loops=not unrolled),
                           multiple_results=True)
-    mlir.register_lowering(threefry2x32.threefry2x32_p, rule, platform="cpu")
+    mlir.register_lowering(primitive, rule, platform="cpu")
     return unrolled

@@ -263,3 +263,58 @@ def test_random_map_rejects_bad_arguments(kwargs, message):
 def test_inactive_sample_draws_nothing():
     sample = maps.sample_map(jax.random.key(0), 8, 8, 0.2, active=False)
     assert int(sample.attempts) == 0 and not bool(sample.found)
+
+
+def cell_by_cell_sample(key, height, width, density, start=None, goal=None, max_attempts=50):
+    """RandomMap (A.2.2) cell by cell, with :func:`maps.sample_map`'s draws: the blob fill of
+    test_bitgrid, the start and goal written over it, the path test by SciPy's labels."""
+    from test_bitgrid import cell_by_cell_blobs
+
+    def cell(key, given):
+        if given is not None:
+            return tuple(given)
+        return tuple(int(jax.random.randint(k, (), 0, n, dtype=jnp.int32))
+                     for k, n in zip(jax.random.split(key), (height, width)))
+
+    grid, attempts, found = np.zeros((height, width), np.int8), 0, False
+    while not found and attempts < max_attempts:
+        key, k_attempt = jax.random.split(key)
+        k_fill, k_start, k_goal = jax.random.split(k_attempt, 3)
+        s, g = cell(k_start, start), cell(k_goal, goal)
+        grid = np.where(cell_by_cell_blobs(k_fill, height, width, density), maps.OBSTACLE,
+                        maps.EMPTY).astype(np.int8)
+        grid[s], grid[g] = maps.START, maps.GOAL
+        labels, _ = scipy.ndimage.label(grid != maps.OBSTACLE)
+        found, attempts = bool((grid == maps.START).any() and labels[s] == labels[g]), attempts + 1
+    return grid, attempts, found
+
+
+@pytest.mark.parametrize("height, width, density, start, goal, max_attempts", [
+    (9, 40, 0.3, None, None, 50), (2, 33, 0.2, (0, 0), (1, 32), 50),
+    (40, 70, 0.25, None, None, 50), (8, 8, 1.0, (0, 0), (7, 7), 3),
+    (6, 6, 0.2, (2, 2), (2, 2), 3), (5, 35, 0.0, None, None, 50)])
+def test_sample_map_draws_the_cell_by_cell_generators_maps(height, width, density, start, goal,
+                                                           max_attempts):
+    draw = jax.jit(jax.vmap(lambda k: maps.sample_map(k, height, width, density, start, goal,
+                                                      max_attempts=max_attempts)))
+    keys = jax.random.split(jax.random.key(height * width), 2)
+    sample = draw(keys)
+    for key, grid, attempts, found in zip(keys, *sample):
+        want = cell_by_cell_sample(key, height, width, density, start, goal, max_attempts)
+        np.testing.assert_array_equal(grid, want[0])
+        assert (int(attempts), bool(found)) == want[1:]
+    # the packed BFS's distance is the one the cell-by-cell BFS finds from the start cell
+    fields = jax.vmap(lambda g: maps.distance_field(g, maps.goal_position(g)))(sample.grid)
+    starts = jnp.argmax((sample.grid == maps.START).reshape(len(keys), -1), axis=1)
+    from_start = np.where(sample.found, fields.reshape(len(keys), -1)[jnp.arange(len(keys)),
+                                                                      starts], -1)
+    np.testing.assert_array_equal(optimal_distance(sample.grid), from_start)
+
+
+def test_sample_map_in_float64_draws_the_cell_by_cell_generators_maps():
+    with jax.enable_x64(True):
+        key = jax.random.key(5)
+        sample = jax.jit(lambda k: maps.sample_map(k, 9, 40, 0.3))(key)
+        grid, attempts, found = cell_by_cell_sample(key, 9, 40, 0.3)
+        np.testing.assert_array_equal(sample.grid, grid)
+        assert (int(sample.attempts), bool(sample.found)) == (attempts, found)

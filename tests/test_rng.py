@@ -85,10 +85,10 @@ def test_threefry_lowering_can_be_rolled_back_and_unrolled_again():
     try:
         assert rng.lower_threefry(unrolled=False) is False and rolled()
         before = np.asarray(draw()(jax.random.key(1)))
+        assert rng.lower_threefry(unrolled=True) is True and not rolled()
+        np.testing.assert_array_equal(draw()(jax.random.key(1)), before)
     finally:
-        assert rng.lower_threefry(unrolled=True) is True
-    assert not rolled()
-    np.testing.assert_array_equal(draw()(jax.random.key(1)), before)
+        rng.lower_threefry()  # as this process began: as GRIDJAX_THREEFRY says
 
 
 def test_a_sweep_worker_lowers_threefry_rolled():

@@ -102,8 +102,9 @@ def kept_directory() -> Path | None:
 def _validity() -> str:
     """A digest of gridjax's source, jax and jaxlib, the backend, its devices, JAX's
     settings (but its caches'), ``XLA_FLAGS`` (with the source, what the pool's XLA
-    options follow from), threefry's lowering (``GRIDJAX_THREEFRY``, :mod:`gridjax.rng`)
-    and the processor (its model and features)."""
+    options follow from; a worker's, which makes the kept pieces, hold the small-loop
+    flag, with which its threefry is always rolled: :mod:`gridjax.rng`) and the processor
+    (its model and features)."""
     import jaxlib
 
     digest = hashlib.sha256()
@@ -114,8 +115,7 @@ def _validity() -> str:
     flags = sorted((name, repr(value)) for name, value in jax.config.values.items()
                    if "cache" not in name)  # x64, the PRNG, promotion, precision, ...
     settings = (jax.__version__, jaxlib.__version__, jax.default_backend(), devices, flags,
-                os.environ.get("XLA_FLAGS", ""), os.environ.get("GRIDJAX_THREEFRY", ""),
-                platform.machine(), _processor())
+                os.environ.get("XLA_FLAGS", ""), platform.machine(), _processor())
     digest.update(repr(settings).encode())
     return digest.hexdigest()[:24]
 
