@@ -240,8 +240,9 @@ _OBSTACLE_FILLS = {"blob": _blob_obstacles, "iid": _iid_obstacles}
 
 
 def _uniforms(keys, dtype) -> jax.Array:
-    """``jax.random.uniform(k)`` for each of ``keys``, the same numbers in one hash call:
-    on the CPU every call is a loop of its own (benchmarks/RESULTS.md item 90)."""
+    """``jax.random.uniform(k)`` for each of ``keys``, the same numbers from one hash call
+    where there would be one a key (with JAX's rolled CPU threefry, one loop a call:
+    benchmarks/RESULTS.md items 90–91)."""
     return jax.vmap(lambda k: jax.random.uniform(k, dtype=dtype))(keys)
 
 
