@@ -2,7 +2,7 @@
 
 from gridjax import rng
 
-rng.lower_threefry()  # unrolled, before anything is lowered (gridjax.rng)
+rng.lower_threefry()  # as GRIDJAX_THREEFRY says, before anything is lowered (gridjax.rng)
 
 from gridjax import agents, features, maps, metrics  # noqa: E402
 from gridjax.env import EnvParams, EnvState, GridWorld  # noqa: E402

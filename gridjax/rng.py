@@ -6,8 +6,8 @@ derives every number by hashing (key, counter) with Wellons's ``lowbias32`` inte
 applied in two rounds over a 64-bit key; it is deterministic on every backend and about
 ten times cheaper. It is a statistical generator for simulation, not a cryptographic one.
 
-Threefry stays everywhere else (maps, an environment's own keys), and on the CPU gridjax has
-JAX lower it unrolled but in its sweep workers (:func:`lower_threefry`).
+Threefry stays everywhere else (maps, an environment's own keys); on the CPU it can be
+lowered unrolled (:func:`lower_threefry`), which steps environments much faster.
 """
 
 from __future__ import annotations
@@ -24,8 +24,8 @@ from jax.extend.random import define_prng_impl
 __all__ = ["HASH", "hash_key", "lower_threefry", "THREEFRY_VARIABLE"]
 
 THREEFRY_VARIABLE = "GRIDJAX_THREEFRY"
-"""The environment variable that chooses threefry's CPU lowering: ``unrolled`` (the
-default) or ``rolled`` (JAX's own)."""
+"""The environment variable that chooses threefry's CPU lowering when gridjax is imported:
+``rolled`` (JAX's own, the default) or ``unrolled``."""
 
 _GOLDEN = 0x9E3779B9
 _SPLIT, _FOLD, _BITS = 0x85EBCA6B, 0xC2B2AE35, 0x27D4EB2F  # domain constants
@@ -91,17 +91,19 @@ def lower_threefry(unrolled: bool | None = None) -> bool:
     """Choose how JAX lowers its threefry hash on the CPU in every function not yet compiled,
     gridjax's or not: ``unrolled``, as JAX lowers it on every other backend, or rolled,
     JAX's CPU default, a loop of five rounds that compiles faster. ``None`` reads
-    :data:`THREEFRY_VARIABLE` (unrolled unless it says ``rolled``; any other value is
+    :data:`THREEFRY_VARIABLE` (rolled unless it says ``unrolled``; any other value is
     refused). Returns whether the lowering is unrolled now: never where this JAX's
     threefry lowering is not the one gridjax knows, which is then left as it is.
 
-    The numbers are the same either way. Where XLA runs each operation as a task of its
-    own (a process without XLA's small-loop flag, such as a user's), the rolled loop costs
-    several times the hash wherever a batch is small: an environment's episode starts, a
-    map's blobs (benchmarks/RESULTS.md item 91). gridjax unrolls it when imported; its sweep
-    workers, whose loops run as one kernel, roll it back."""
+    The random numbers are the same either way. Where XLA runs each operation as a task
+    of its own (a process without XLA's small-loop flag, such as a user's), the rolled loop
+    costs several times the hash wherever a batch is small: an environment's episode
+    starts, a map's blobs (benchmarks/RESULTS.md item 91). It is not the default because
+    XLA then fuses the code around the hash otherwise, and results computed with rounding
+    ``"fused"`` can move in their last bit. Sweep workers, whose loops run as one kernel,
+    always roll it."""
     if unrolled is None:
-        choice = os.environ.get(THREEFRY_VARIABLE, "unrolled")
+        choice = os.environ.get(THREEFRY_VARIABLE, "rolled")
         if choice not in ("unrolled", "rolled"):
             raise ValueError(f"{THREEFRY_VARIABLE}: {choice!r} is not one of 'unrolled', "
                              f"'rolled'")

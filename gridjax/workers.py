@@ -97,7 +97,8 @@ def become(messages, settings: dict, xla_flags: str, shared: Path | None) -> Non
     fork server started before) and XLA's small loops emitted as one kernel
     (:data:`pool.SMALL_LOOPS_FLAG`), takes the driver's JAX ``settings``, and sends
     progress to ``messages`` (see :func:`local`). Its threefry is lowered rolled, as JAX
-    lowers it: in one kernel, unrolled buys nothing and compiles longer (:mod:`gridjax.rng`)."""
+    lowers it, whatever the driver chose: in one kernel, unrolled buys nothing and compiles
+    longer (:mod:`gridjax.rng`)."""
     os.environ["XLA_FLAGS"] = pool.with_small_loops(xla_flags)
     rng.lower_threefry(unrolled=False)
     for name, value in settings.items():

@@ -1,6 +1,6 @@
 """The hash PRNG of the lanes' per-step keys: uniform, independent across fold-ins and
 splits, deterministic, and usable by every jax.random function the agents call; and
-threefry lowered unrolled on the CPU, to the same numbers as JAX's own lowering."""
+threefry lowered unrolled on the CPU when asked, to the same numbers as JAX's own lowering."""
 
 import json
 import os
@@ -59,13 +59,14 @@ print(json.dumps({"rolled": rolled, "draws": draw(keys).tolist(),
 """
 
 
-@pytest.mark.parametrize("choice", ["unrolled", "rolled"])
+@pytest.mark.parametrize("choice", ["unrolled", "rolled", None])
 def test_threefry_lowered_unrolled_or_rolled_gives_the_same_numbers(choice):
-    env = {**os.environ, rng.THREEFRY_VARIABLE: choice}
+    env = {name: value for name, value in os.environ.items() if name != rng.THREEFRY_VARIABLE}
+    env.update({} if choice is None else {rng.THREEFRY_VARIABLE: choice})
     ran = subprocess.run([sys.executable, "-c", THREEFRY_DRAWS], env=env, capture_output=True,
                          text=True, timeout=120, check=True)
     figures = json.loads(ran.stdout.splitlines()[-1])
-    assert figures["rolled"] == (choice == "rolled")
+    assert figures["rolled"] == (choice != "unrolled")  # rolled unless asked
     keys = jax.random.split(jax.random.key(7), 5)
     here = np.asarray(jax.vmap(lambda k: jax.random.uniform(k, (3,)))(keys))
     np.testing.assert_array_equal(np.asarray(figures["draws"], np.float32), here)
