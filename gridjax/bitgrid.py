@@ -89,25 +89,23 @@ def spread(reached: jax.Array) -> jax.Array:
     return _north(reached) | _south(reached) | _east(reached) | _west(reached)
 
 
-def fill_reachable(passable: jax.Array, sources: jax.Array, stop: jax.Array) -> jax.Array:
-    """The passable cells (4-neighbourhood) reachable from the passable ``sources``, or a
-    subset holding a ``stop`` cell as soon as one is reached; all three packed ``[H, Wd]``.
-
-    One ring a round, as a BFS without its distances. (Filling whole rows and columns a
-    round, by shifts of 1, 2, 4, … cells, takes fewer rounds but compiled twice as long,
-    for no faster a map: benchmarks/RESULTS.md item 90.)"""
-
-    def grow(reached):
-        return reached | (spread(reached) & passable)
+def fill_reachable(passable: jax.Array, sources: jax.Array, stop: jax.Array):
+    """BFS over packed grids (all three ``[H, Wd]``): the passable cells (4-neighbourhood)
+    reachable from the passable ``sources``, grown one ring a round until none is left or
+    a ``stop`` cell is reached, and the rings grown (int32), which is the stop cell's
+    distance when one is reached. (Filling whole rows and columns a round, by shifts of 1,
+    2, 4, … cells, takes fewer rounds but compiled twice as long, for no faster a map:
+    benchmarks/RESULTS.md item 90.)"""
 
     def cond(carry):
-        reached, before = carry
-        return jnp.any(reached != before) & ~jnp.any(reached & stop)
+        reached, frontier, _ = carry
+        return frontier.any() & ~(reached & stop).any()
 
     def body(carry):
-        reached, _ = carry
-        return grow(reached), reached
+        reached, frontier, rings = carry
+        new = spread(frontier) & passable & ~reached
+        return reached | new, new, rings + 1
 
     reached = sources & passable
-    reached, _ = jax.lax.while_loop(cond, body, (grow(reached), reached))
-    return reached
+    reached, _, rings = jax.lax.while_loop(cond, body, (reached, reached, jnp.int32(0)))
+    return reached, rings

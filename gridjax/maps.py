@@ -159,19 +159,9 @@ def optimal_distance(grid: jax.Array) -> jax.Array:
     packed rows (:mod:`gridjax.bitgrid`) and stop at the goal."""
     grid = jnp.asarray(grid)
     chex.assert_rank(grid, 2)
-    passable, goal = bitgrid.pack(grid != OBSTACLE), bitgrid.pack(grid == GOAL)
-
-    def cond(carry):
-        reached, frontier, _ = carry
-        return frontier.any() & ~(reached & goal).any()
-
-    def body(carry):
-        reached, frontier, moves = carry
-        new = bitgrid.spread(frontier) & passable & ~reached
-        return reached | new, new, moves + 1
-
-    reached = bitgrid.pack(grid == START) & passable
-    reached, _, moves = jax.lax.while_loop(cond, body, (reached, reached, jnp.int32(0)))
+    goal = bitgrid.pack(grid == GOAL)
+    reached, moves = bitgrid.fill_reachable(bitgrid.pack(grid != OBSTACLE),
+                                            bitgrid.pack(grid == START), goal)
     return jnp.where((reached & goal).any(), moves, -1)
 
 
@@ -281,7 +271,7 @@ def sample_map(key, height: int, width: int, density, start=None, goal=None, *,
         s, g = s.astype(jnp.int32), g.astype(jnp.int32)
         obstacles = fill(k_fill, height, width, density)
         passable = (~obstacles & in_map) | cell(s) | cell(g)
-        reached = bitgrid.fill_reachable(passable, cell(s) & ~cell(g), cell(g))
+        reached, _ = bitgrid.fill_reachable(passable, cell(s) & ~cell(g), cell(g))
         return obstacles, s, g, (reached & cell(g)).any()
 
     def cond(carry):

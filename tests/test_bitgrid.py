@@ -57,7 +57,7 @@ def test_fill_reachable_is_the_connected_component_of_the_sources(shape):
         source[rng.integers(shape[0]), rng.integers(shape[1])] = True
     nothing = np.zeros_like(passable)
     fill = jax.jit(jax.vmap(lambda p, s, stop: bitgrid.unpack(
-        bitgrid.fill_reachable(bitgrid.pack(p), bitgrid.pack(s), bitgrid.pack(stop)),
+        bitgrid.fill_reachable(bitgrid.pack(p), bitgrid.pack(s), bitgrid.pack(stop))[0],
         shape[1])))
     got = np.asarray(fill(passable, sources, nothing))
     for grid, source, reached in zip(passable, sources, got):
