@@ -25,10 +25,10 @@ cell drawn uniformly (or, with none, on a uniformly drawn empty cell); on a dyna
 (``dynamic_period`` > 0) the obstacles are first redrawn, with the trial's start and goal,
 before every ``dynamic_period``-th episode (counted from 1, so period 1 redraws before every
 episode). ``step`` starts the next episode by itself when one ends (gymnax's auto-reset). Under
-``vmap`` only the environments whose episode ended pay for it: their episode starts are made
-a few at a time, and those that draw a new map one at a time (:func:`_restart_ended`),
-where a plain batched start would draw a start cell, and on a dynamic map a new map, for
-every environment at every step (benchmarks/RESULTS.md items 74 and 88).
+``vmap`` only the environments whose episode ended pay for it: their map redraws are made one
+at a time and their episode starts a few at a time (:func:`_start_where_ended`), where a
+plain batched start would draw a start cell, and on a dynamic map a new map, for every
+environment at every step (benchmarks/RESULTS.md items 74, 88 and 93).
 """
 
 from __future__ import annotations
@@ -42,7 +42,8 @@ from gridjax import features, maps, spaces
 from gridjax.maps import MOVES, NUM_ACTIONS
 from gridjax.validation import check_range, concrete
 
-__all__ = ["EnvParams", "EnvState", "GridWorld", "may_be_dynamic", "OBSERVATIONS", "RESTART_WIDTH"]
+__all__ = ["EnvParams", "EnvState", "EPISODE_FIELDS", "GridWorld", "may_be_dynamic",
+           "OBSERVATIONS", "RESTART_WIDTH"]
 
 
 @chex.dataclass(frozen=True)
@@ -125,43 +126,72 @@ OBSERVATIONS = ("position", "patch", "onehot")
 """What an observation holds (see the module's docstring)."""
 
 RESTART_WIDTH = 8
-"""Episode starts a batched :meth:`GridWorld.step` makes at once where no map is drawn for
-them; one that draws a map starts alone, since a map draw under ``vmap`` runs as long as
-the slowest lane's (RESULTS.md items 74 and 88)."""
+"""Episode starts a batched :meth:`GridWorld.step` makes at once, on the maps they keep or
+were just redrawn, where map redraws are made one at a time, since a map draw under ``vmap``
+runs as long as the slowest lane's (RESULTS.md items 74 and 88)."""
 
 
-def _restart_ended(start, key, state, params, ended, width: int):
-    """``start(key, state, params, active)`` for the lanes of a batch where ``ended``, the
-    others unchanged: the same as ``vmap`` of ``start(key, state, params, ended)``, but the
-    ended lanes are gathered ``width`` at a time and started alone, so a step of a thousand
-    environments in which one episode ended starts one episode, not a thousand (``start``
-    gets ``active`` false in the places of a gathering that no ended lane fills). Every
-    argument but ``start`` has a leading batch axis."""
+EPISODE_FIELDS = ("position", "time", "episode")
+"""The fields of an :class:`EnvState` that an episode start on a map it keeps changes."""
+
+
+def _redraw_where(env: GridWorld, key, state: EnvState, params: EnvParams, ended):
+    """The map redraws of ``vmap`` of ``env.start_episode(key, state, params, ended)``
+    alone, one lane at a time (a map draw under ``vmap`` runs as long as the slowest lane's;
+    RESULTS.md item 88). Each writes the lane's new map and nothing else, so that XLA
+    updates the batch's maps in place (reading a lane's old map for a failed draw cost
+    two copies of every lane's, RESULTS.md item 93). Arguments have a leading batch axis."""
+    lanes = ended.shape[0]
+    due = ended & jax.vmap(env.redraw_due)(state, params)
+
+    def redraw_one(carry):
+        grid, failures, left = carry
+        lane = jnp.argmax(left)
+        at = lambda tree: jax.tree_util.tree_map(lambda x: x[lane], tree)
+        # the lane as carried: a closed-over old grid would be a loop input of its own
+        sample = env.redrawn_map(at(key), at(state.replace(grid=grid, map_failures=failures)),
+                                 at(params))
+        grid = grid.at[jnp.where(sample.found, lane, lanes)].set(sample.grid, mode="drop")
+        return grid, failures.at[lane].add(~sample.found), left.at[lane].set(False)
+
+    grid, failures, _ = jax.lax.while_loop(lambda carry: carry[2].any(), redraw_one,
+                                           (state.grid, state.map_failures, due))
+    return state.replace(grid=grid, map_failures=failures)
+
+
+def _restart_where(env: GridWorld, key, state: EnvState, params: EnvParams, ended):
+    """``vmap`` of ``env.start_episode(key, state, params, ended, redrawn=True)``, with the
+    ended lanes gathered :data:`RESTART_WIDTH` at a time and started alone, so a step of a
+    thousand environments in which one episode ended starts one episode, not a thousand
+    (places of a gathering that no ended lane fills start with ``active`` false). Only
+    :data:`EPISODE_FIELDS` are carried and written. Arguments have a leading batch axis."""
     lanes = ended.shape[0]
 
-    def more(carry):
-        return carry[1].any()
-
     def restart_some(carry):
-        state, left = carry
-        picked = jnp.nonzero(left, size=width, fill_value=lanes)[0]
-        take = lambda x: x[jnp.minimum(picked, lanes - 1)]
-        started = jax.vmap(start)(take(key), jax.tree_util.tree_map(take, state),
-                                  jax.tree_util.tree_map(take, params), picked < lanes)
-        put = lambda whole, part: whole.at[picked].set(part, mode="drop")
-        return (jax.tree_util.tree_map(put, state, started),
-                left.at[picked].set(False, mode="drop"))
+        written, left = carry
+        picked = jnp.nonzero(left, size=RESTART_WIDTH, fill_value=lanes)[0]
+        take = lambda tree: jax.tree_util.tree_map(
+            lambda x: x[jnp.minimum(picked, lanes - 1)], tree)
+        started = jax.vmap(lambda *args: env.start_episode(*args, redrawn=True))(
+            take(key), take(state.replace(**written)), take(params), picked < lanes)
+        return ({name: written[name].at[picked].set(started[name], mode="drop")
+                 for name in EPISODE_FIELDS}, left.at[picked].set(False, mode="drop"))
 
-    return jax.lax.while_loop(more, restart_some, (state, ended))[0]
+    written = {name: state[name] for name in EPISODE_FIELDS}
+    written, _ = jax.lax.while_loop(lambda carry: carry[1].any(), restart_some,
+                                    (written, ended))
+    return state.replace(**written)
 
 
 def _start_where_ended(env: GridWorld, key, state: EnvState, params: EnvParams, ended):
-    """``env.start_episode(key, state, params, active=ended)``, batched by
-    :func:`_restart_ended`: the ended lanes whose map is not due for a redraw
-    :data:`RESTART_WIDTH` at a time (``redrawn``: their start draws no map, as it would
-    draw none), the others one at a time. ``custom_vmap`` sees flat lists of leaves: it
-    pairs its arguments with flags, and an ``EnvParams`` of flags would fail its own
-    checks."""
+    """``env.start_episode(key, state, params, active=ended)``, batched: the due map redraws
+    one lane at a time (:func:`_redraw_where`), then every ended lane's start on the map it
+    now has, :data:`RESTART_WIDTH` at a time (:func:`_restart_where`). ``custom_vmap`` sees
+    flat lists of leaves: it pairs its arguments with flags, and an ``EnvParams`` of flags
+    would fail its own checks."""
+    # where no redraw can be due, no loop for them: XLA would run an empty one before the
+    # step's own reads of the maps, and copy them for it
+    redraws = env.dynamic and may_be_dynamic(params)
     state_leaves, state_tree = jax.tree_util.tree_flatten(state)
     params_leaves, params_tree = jax.tree_util.tree_flatten(params)
     # no derivative flows through an episode start (its state is integers), and none may
@@ -171,13 +201,10 @@ def _start_where_ended(env: GridWorld, key, state: EnvState, params: EnvParams, 
     whole = lambda state_leaves, params_leaves: (state_tree.unflatten(state_leaves),
                                                  params_tree.unflatten(params_leaves))
 
-    def start(key, state_leaves, params_leaves, active, redrawn=False):
-        return jax.tree_util.tree_leaves(env.start_episode(
-            key, *whole(state_leaves, params_leaves), active=active, redrawn=redrawn))
-
     @custom_vmap
     def start_if_ended(key, state_leaves, params_leaves, ended):
-        return start(key, state_leaves, params_leaves, active=ended)
+        return jax.tree_util.tree_leaves(env.start_episode(
+            key, *whole(state_leaves, params_leaves), active=ended))
 
     @start_if_ended.def_vmap
     def batched(axis_size, in_batched, *args):
@@ -185,11 +212,11 @@ def _start_where_ended(env: GridWorld, key, state: EnvState, params: EnvParams, 
             x, (axis_size,) + jnp.shape(x))
         key, state_leaves, params_leaves, ended = jax.tree_util.tree_map(
             along, args, tuple(in_batched))
-        due = jax.vmap(lambda s, p: env.redraw_due(*whole(s, p)))(state_leaves, params_leaves)
-        no_map = lambda *args: start(*args, redrawn=True)
-        state_leaves = _restart_ended(no_map, key, state_leaves, params_leaves, ended & ~due,
-                                      RESTART_WIDTH)
-        state_leaves = _restart_ended(start, key, state_leaves, params_leaves, ended & due, 1)
+        state, params = whole(state_leaves, params_leaves)
+        if redraws:
+            state = _redraw_where(env, key, state, params, ended)
+        state = _restart_where(env, key, state, params, ended)
+        state_leaves = jax.tree_util.tree_leaves(state)
         return state_leaves, [True] * len(state_leaves)
 
     return state_tree.unflatten(start_if_ended(key, state_leaves, params_leaves, ended))
@@ -310,6 +337,13 @@ class GridWorld:
         episode, period = state.episode + 1, jnp.asarray(params.dynamic_period)
         return (period > 0) & (episode % jnp.maximum(period, 1) == 0)
 
+    def redrawn_map(self, key, state: EnvState, params: EnvParams,
+                    active=True) -> maps.MapSample:
+        """The map :meth:`redraw` draws with ``key``, keeping ``state``'s start and goal
+        (whether or not a redraw is due): it reads neither ``state.grid`` nor the episode."""
+        k_map, _ = jax.random.split(key)
+        return self._sample(k_map, params, state.start, state.goal, active)
+
     def redraw(self, key, state: EnvState, params: EnvParams, active=True) -> EnvState:
         """The map redraw of ``start_episode(key, state, params, active)`` alone, keeping
         start and goal; a map with no path found within the attempt bound keeps the old
@@ -317,9 +351,8 @@ class GridWorld:
         ``active``."""
         if not self.dynamic:  # no map generator in a static gridworld's programs
             return state
-        k_map, _ = jax.random.split(key)
         due = jnp.asarray(active) & self.redraw_due(state, params)
-        sample = self._sample(k_map, params, state.start, state.goal, due)
+        sample = self.redrawn_map(key, state, params, due)
         return state.replace(grid=jnp.where(due & sample.found, sample.grid, state.grid),
                              map_failures=state.map_failures + (due & ~sample.found))
 

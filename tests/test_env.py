@@ -207,14 +207,15 @@ def test_a_density_that_leaves_no_path_is_refused_at_reset():
         env.reset(jax.random.key(0), PARAMS.replace(density=1.0))
 
 
-@pytest.mark.parametrize("period", [0, 1, 2])
-def test_a_batched_step_starts_the_ended_episodes_as_one_environment_does(period):
+@pytest.mark.parametrize("period, density", [(0, 0.2), (1, 0.2), (2, 0.2), (1, 0.6)])
+def test_a_batched_step_starts_the_ended_episodes_as_one_environment_does(period, density):
     """vmap(step), which starts only the ended episodes, lane by lane, against step of one
     environment at a time (``lax.map``: a plain ``start_episode(active=ended)``), on a
     static map (period 0: no start draws a map) and on dynamic ones (period 1: every start
-    does; period 2: some lanes' do, others' not, in one step), params shared or batched,
-    and vmap of vmap; more lanes than two batches of starts that draw no map."""
-    env, lanes, steps = GridWorld(6, 6, generator="iid"), 2 * RESTART_WIDTH + 2, 10
+    does; period 2: some lanes' do, others' not, in one step; density 0.6: some draws find
+    no map, and keep the old one), params shared, batched or concrete (period 0), and vmap
+    of vmap; more lanes than two batches of starts."""
+    env, lanes, steps = GridWorld(6, 6, generator="iid", max_attempts=2), 2 * RESTART_WIDTH + 2, 10
     keys = jax.random.split(jax.random.key(11), (steps, lanes))
     actions = jax.random.randint(jax.random.key(12), (steps, lanes), 0, 4)
     halves = lambda tree: jax.tree_util.tree_map(
@@ -235,11 +236,17 @@ def test_a_batched_step_starts_the_ended_episodes_as_one_environment_does(period
                                                                  dynamic_period=period))
     _, state = jax.vmap(env.reset, in_axes=(0, None))(
         jax.random.split(jax.random.key(13), lanes), params)
+    params = params.replace(density=jnp.asarray(density))
     state = state.replace(episode=state.episode + jnp.arange(lanes) % 2)  # half due at once
+    # with a concrete period of 0, the batched step makes no loop of redraws
+    concrete = PARAMS.replace(max_steps=3, density=density) if period == 0 else None
+    with_concrete = jax.jit(jax.vmap(lambda *args: env.step(*args, concrete)))
     ended, mixed = 0, False
     for t in range(steps):
         due = jax.vmap(env.redraw_due, in_axes=(0, None))(state, params)
         expected, batched = every_way(keys[t], state, actions[t], params)
+        if concrete is not None:
+            batched += (with_concrete(keys[t], state, actions[t]),)
         for got in batched:
             chex.assert_trees_all_equal(got, expected)
         state = expected[1]
@@ -248,6 +255,8 @@ def test_a_batched_step_starts_the_ended_episodes_as_one_environment_does(period
         mixed |= bool((now & due).any() & (now & ~due).any())
     assert 0 < ended < steps * lanes  # some lanes ended at some steps, not all
     assert mixed == (period == 2)  # a step starting both kinds, where there are both
+    failures = int(state.map_failures.sum())
+    assert (0 < failures < ended) if density > 0.5 else failures == 0
 
 
 def test_a_batched_step_can_be_differentiated_in_its_rewards():
