@@ -1,6 +1,8 @@
 """The environment alone, as a user importing gridjax as a backend runs it: ``ENVS``
-environments × ``STEPS`` uniformly random actions in one jitted ``lax.scan`` of the vmapped
-``step`` (auto-reset included), in one process, beside gymnax's FourRooms stepped the same
+environments × ``STEPS`` uniformly random actions (the top two bits of one hash: ``randint``
+makes two, and whether XLA drops the one a span of 4 does not need depends on the program
+around it, RESULTS.md item 93) in one jitted ``lax.scan`` of the vmapped ``step``
+(auto-reset included), in one process, beside gymnax's FourRooms stepped the same
 way when gymnax is installed (the ``bench`` extra). Each scan sums the rewards and
 observations it sees, so that nothing is left out by the compiler. The resets (a random map
 drawn for each environment, where one is not given) are timed apart: ``steps_per_s`` is the
@@ -19,7 +21,7 @@ import numpy as np
 
 __all__ = ["ENVS", "FOUR_ROOMS", "REPEATS", "STEPS", "run"]
 
-ENVS, STEPS, REPEATS = 1000, 1000, 3
+ENVS, STEPS, REPEATS = 1000, 1000, 5
 
 FOUR_ROOMS = """
 #############
@@ -41,12 +43,13 @@ FOUR_ROOMS = """
 def _rollout(reset, step):
     """Jitted functions of a key: ``ENVS`` resets; ``STEPS`` vmapped steps from them."""
     import jax
+    import jax.numpy as jnp
 
     def run(state, key):
         def body(carry, key):
             state, total = carry
             k_action, k_step = jax.random.split(key)
-            actions = jax.random.randint(k_action, (ENVS,), 0, 4)
+            actions = (jax.random.bits(k_action, (ENVS,)) >> 30).astype(jnp.int32)
             obs, state, reward, *_ = jax.vmap(step)(jax.random.split(k_step, ENVS), state,
                                                    actions)
             return (state, total + reward.sum() + obs.sum()), None
