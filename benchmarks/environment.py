@@ -66,32 +66,42 @@ def _cpu_seconds() -> float:
     return usage.ru_utime + usage.ru_stime
 
 
-def _timed(function, *args):
-    """Medians of wall and process CPU seconds of ``REPEATS`` calls after one that compiles."""
+def _timed(function, *args) -> tuple:
+    """Wall and process CPU seconds of one call."""
     import jax
 
+    wall, cpu = time.perf_counter(), _cpu_seconds()
     jax.block_until_ready(function(*args))
-    walls, cpus = [], []
-    for _ in range(REPEATS):
-        wall, cpu = time.perf_counter(), _cpu_seconds()
-        jax.block_until_ready(function(*args))
-        walls.append(time.perf_counter() - wall)
-        cpus.append(_cpu_seconds() - cpu)
-    return statistics.median(walls), statistics.median(cpus)
+    return time.perf_counter() - wall, _cpu_seconds() - cpu
 
 
-def _figures(reset, step) -> dict:
-    """Steps per second of the scan (wall and process CPU), the resets' seconds, and the
-    rate with the resets counted in."""
+def _figures(cases: dict) -> list:
+    """Each case's steps per second of the scan (wall and process CPU), its resets'
+    seconds, and its rate with the resets counted in: medians of ``REPEATS`` rounds, each
+    timing every case once in turn after a call that compiles, so that the cases' ratios
+    are measured in the same spells of a machine whose speed swings."""
     import jax
 
-    reset, run = _rollout(reset, step)
-    key = jax.random.key(1)
-    reset_s, _ = _timed(reset, key)
-    wall, cpu = _timed(run, reset(key), jax.random.key(2))
-    return {"steps_per_s": round(ENVS * STEPS / wall, 1),
-            "steps_per_cpu_s": round(ENVS * STEPS / cpu, 1), "reset_s": round(reset_s, 4),
-            "with_reset_steps_per_s": round(ENVS * STEPS / (wall + reset_s), 1)}
+    key, run_key = jax.random.key(1), jax.random.key(2)
+    ready = {}
+    for name, (reset, step) in cases.items():
+        reset, run = _rollout(reset, step)
+        state = jax.block_until_ready(reset(key))
+        jax.block_until_ready(run(state, run_key))
+        ready[name] = reset, run, state
+    times = {name: [] for name in ready}
+    for _ in range(REPEATS):
+        for name, (reset, run, state) in ready.items():
+            times[name].append((_timed(reset, key)[0], *_timed(run, state, run_key)))
+    rows = []
+    for name, measured in times.items():
+        reset_s, wall, cpu = (statistics.median(column) for column in zip(*measured))
+        rows.append({"env": name, "steps_per_s": round(ENVS * STEPS / wall, 1),
+                     "steps_per_cpu_s": round(ENVS * STEPS / cpu, 1),
+                     "reset_s": round(reset_s, 4),
+                     "with_reset_steps_per_s": round(ENVS * STEPS / (wall + reset_s), 1)})
+        print(rows[-1], flush=True)
+    return rows
 
 
 def _gridjax_cases():
@@ -138,9 +148,6 @@ def run() -> dict:
     """Every case's steps per second, in one process."""
     import jax
 
-    rows = []
-    for name, (reset, step) in {**_gridjax_cases(), **_other_cases()}.items():
-        rows.append({"env": name, **_figures(reset, step)})
-        print(rows[-1], flush=True)
+    rows = _figures({**_gridjax_cases(), **_other_cases()})
     return {"workload": "ENV", "envs": ENVS, "steps": STEPS, "jax": jax.__version__,
             "rows": rows}
