@@ -16,12 +16,13 @@ import chex
 import jax
 import jax.numpy as jnp
 import numpy as np
+from jax.custom_batching import custom_vmap
 
 from gridjax import bitgrid
 from gridjax.validation import check_range
 
 __all__ = ["check_found", "check_playable", "DEFAULT_MAX_ATTEMPTS", "distance_field", "EMPTY",
-           "fill_target", "GENERATORS", "GOAL", "goal_position", "MapSample", "MOVES",
+           "DRAW_WIDTH", "fill_target", "GENERATORS", "GOAL", "goal_position", "MapSample", "MOVES",
            "NUM_ACTIONS", "OBSTACLE", "optimal_distance", "parse", "playable", "random_map",
            "sample_map", "START", "to_text"]
 
@@ -242,6 +243,13 @@ def _random_cell(key, height: int, width: int) -> jax.Array:
     return jax.vmap(draw)(jax.random.split(key), jnp.array([height, width], jnp.int32))
 
 
+DRAW_WIDTH = 32
+"""Attempts a batched :func:`sample_map` makes at once: the lanes still drawing are gathered
+this many at a time for their next attempt, so a batch's draws last about as long as all its
+attempts at this width, not as its slowest lane's count of whole-batch attempts
+(benchmarks/RESULTS.md item 96)."""
+
+
 def sample_map(key, height: int, width: int, density, start=None, goal=None, *,
                generator: str = "blob", max_attempts: int = DEFAULT_MAX_ATTEMPTS,
                active=True) -> MapSample:
@@ -251,8 +259,10 @@ def sample_map(key, height: int, width: int, density, start=None, goal=None, *,
     Obstacles first, then the start cell, then the goal, each overwriting what was there.
     ``start``/``goal`` (row, column) fix those cells; left ``None``, each attempt draws them
     uniformly, as the listing does (so a goal drawn on the start is rejected). With
-    ``active`` false (traced) no attempt is made and the zero map comes back: under ``vmap``
-    this lets only the lanes that need a new map pay for it.
+    ``active`` false (traced) no attempt is made and the zero map comes back. Under ``vmap``
+    each lane draws the maps it would alone, but the lanes still drawing make their next
+    attempts :data:`DRAW_WIDTH` at a time, so only the lanes that need a new map, or another
+    attempt, pay for it.
     """
     if generator not in _OBSTACLE_FILLS:
         raise ValueError(f"generator: {generator!r} is not one of {GENERATORS}")
@@ -260,38 +270,79 @@ def sample_map(key, height: int, width: int, density, start=None, goal=None, *,
     rows, cols = np.indices((height, width))
     cell = lambda at: jnp.where((np.arange(height) == at[0])[:, None],
                                 bitgrid.column_span(at[1], at[1], width), 0)
-    in_map = bitgrid.column_span(0, width - 1, width)
+    # NumPy constants: ``draw``'s batching rule is traced apart, and may not close over
+    # values traced here
+    no_cell = np.zeros(2, np.int32)
+    no_obstacles = np.zeros((height, bitgrid.words(width)), np.uint32)
+    fixed_start, fixed_goal = start is not None, goal is not None
 
-    def attempt(key):
-        """An attempt's obstacles (packed), start and goal, and whether it has a path: the
-        start cell (unless the goal overwrote it) reaches the goal (A.2.3's test)."""
+    def attempt(key, density, start, goal):
+        """An attempt's obstacles (packed), start and goal (those fixed, or drawn), and
+        whether it has a path: the start cell (unless the goal overwrote it) reaches the
+        goal (A.2.3's test)."""
         k_fill, k_start, k_goal = jax.random.split(key, 3)
-        s = _random_cell(k_start, height, width) if start is None else jnp.asarray(start)
-        g = _random_cell(k_goal, height, width) if goal is None else jnp.asarray(goal)
-        s, g = s.astype(jnp.int32), g.astype(jnp.int32)
+        s = start if fixed_start else _random_cell(k_start, height, width)
+        g = goal if fixed_goal else _random_cell(k_goal, height, width)
         obstacles = fill(k_fill, height, width, density)
-        passable = (~obstacles & in_map) | cell(s) | cell(g)
+        passable = (~obstacles & bitgrid.column_span(0, width - 1, width)) | cell(s) | cell(g)
         reached, _ = bitgrid.fill_reachable(passable, cell(s) & ~cell(g), cell(g))
         return obstacles, s, g, (reached & cell(g)).any()
 
-    def cond(carry):
-        *_, attempts, found = carry
-        return active & ~found & (attempts < max_attempts)
-
-    def body(carry):
-        key, *_, attempts, _ = carry
+    def next_attempt(key, density, start, goal, attempts):
+        """The attempt after ``attempts`` (with the key the one after it takes) and whether
+        another is due after it."""
         key, k_attempt = jax.random.split(key)
-        obstacles, s, g, found = attempt(k_attempt)
-        return key, obstacles, s, g, attempts + 1, found
+        obstacles, s, g, found = attempt(k_attempt, density, start, goal)
+        return key, obstacles, s, g, attempts + 1, found, ~found & (attempts + 1 < max_attempts)
 
-    no_cell = jnp.zeros(2, jnp.int32)
-    init = (key, jnp.zeros((height, bitgrid.words(width)), jnp.uint32), no_cell, no_cell,
-            jnp.int32(0), jnp.asarray(False))
-    _, obstacles, s, g, attempts, found = jax.lax.while_loop(cond, body, init)
-    grid = jnp.where(bitgrid.unpack(obstacles, width), OBSTACLE, EMPTY)
-    grid = jnp.where((rows == s[0]) & (cols == s[1]), START, grid)
-    grid = jnp.where((rows == g[0]) & (cols == g[1]), GOAL, grid).astype(jnp.int8)
-    return MapSample(jnp.where(attempts > 0, grid, jnp.int8(0)), attempts, found)
+    def sample(obstacles, s, g, attempts, found) -> MapSample:
+        grid = jnp.where(bitgrid.unpack(obstacles, width), OBSTACLE, EMPTY)
+        grid = jnp.where((rows == s[0]) & (cols == s[1]), START, grid)
+        grid = jnp.where((rows == g[0]) & (cols == g[1]), GOAL, grid).astype(jnp.int8)
+        return MapSample(jnp.where(attempts > 0, grid, jnp.int8(0)), attempts, found)
+
+    @custom_vmap
+    def draw(key, density, start, goal, active):
+        """The listing's loop of attempts, for one map."""
+        def body(carry):
+            key, *_, attempts, _, _ = carry
+            return next_attempt(key, density, start, goal, attempts)
+
+        init = (key, no_obstacles, no_cell, no_cell, jnp.int32(0), jnp.asarray(False),
+                active & (max_attempts > 0))
+        _, *drawn, _ = jax.lax.while_loop(lambda carry: carry[-1], body, init)
+        return sample(*drawn)
+
+    @draw.def_vmap
+    def batched(axis_size, in_batched, *args):
+        """The lanes' loops of attempts together, each attempt made for the lanes gathered
+        :data:`DRAW_WIDTH` at a time among those still drawing."""
+        along = lambda x, batched: x if batched else jnp.broadcast_to(
+            x, (axis_size,) + jnp.shape(x))
+        key, density, start, goal, active = jax.tree_util.tree_map(along, args,
+                                                                   tuple(in_batched))
+        lanes, width_now = axis_size, min(DRAW_WIDTH, axis_size)
+
+        def attempt_some(carry):
+            drawing, due = carry
+            picked = jnp.nonzero(due, size=width_now, fill_value=lanes)[0]
+            take = lambda tree: jax.tree_util.tree_map(
+                lambda x: x[jnp.minimum(picked, lanes - 1)], tree)
+            made = jax.vmap(next_attempt)(take(drawing[0]), take(density), take(start),
+                                          take(goal), take(drawing[4]))
+            put = lambda whole, part: whole.at[picked].set(part, mode="drop")
+            return (tuple(map(put, drawing, made[:-1])), put(due, made[-1]))
+
+        drawing = (key, jnp.broadcast_to(no_obstacles, (lanes,) + no_obstacles.shape),
+                   jnp.broadcast_to(no_cell, (lanes, 2)), jnp.broadcast_to(no_cell, (lanes, 2)),
+                   jnp.zeros(lanes, jnp.int32), jnp.zeros(lanes, bool))
+        drawing, _ = jax.lax.while_loop(lambda carry: carry[1].any(), attempt_some,
+                                        (drawing, active & (max_attempts > 0)))
+        return jax.vmap(sample)(*drawing[1:]), MapSample(True, True, True)
+
+    cell_or_none = lambda at: no_cell if at is None else jnp.asarray(at).astype(jnp.int32)
+    return draw(key, jnp.asarray(density, jnp.result_type(float)), cell_or_none(start),
+                cell_or_none(goal), jnp.asarray(active))
 
 
 def random_map(key, height: int, width: int, density, start=None, goal=None, *,

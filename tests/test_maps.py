@@ -265,6 +265,48 @@ def test_inactive_sample_draws_nothing():
     assert int(sample.attempts) == 0 and not bool(sample.found)
 
 
+@pytest.mark.parametrize("generator, fixed", [("blob", False), ("iid", True)])
+def test_a_batch_of_draws_draws_each_lanes_maps_as_one_draw_does(generator, fixed):
+    """vmap(sample_map), which makes the lanes' next attempts DRAW_WIDTH at a time, against
+    one draw at a time (lax.map): more lanes than two gatherings, some inactive, densities
+    batched up to 0.6 (draws that exhaust their attempts), start and goal drawn or fixed
+    per lane, a key shared by all lanes, and vmap of vmap."""
+    lanes, height, width = 2 * maps.DRAW_WIDTH + 5, 6, 9
+    keys = jax.random.split(jax.random.key(21), lanes)
+    density = jnp.linspace(0.0, 0.6, lanes)
+    active = jnp.arange(lanes) % 5 != 1
+    cells = jax.random.randint(jax.random.key(22), (lanes, 2, 2), 0, jnp.array([height, width]))
+    start, goal = (cells[:, 0], cells[:, 1]) if fixed else (None, None)
+    draw = lambda k, d, s, g, a: maps.sample_map(k, height, width, d, s, g, generator=generator,
+                                                 max_attempts=4, active=a)
+    if fixed:
+        args = (keys, density, start, goal, active)
+        one = lambda args: draw(*args)
+    else:
+        args = (keys, density, active)
+        one = lambda args: draw(args[0], args[1], None, None, args[2])
+    batch = lambda *args: one(args)
+    halves = lambda tree: jax.tree_util.tree_map(lambda x: x[:lanes - 1].reshape(
+        (2, (lanes - 1) // 2) + x.shape[1:]), tree)
+    whole = lambda tree: jax.tree_util.tree_map(lambda x: x.reshape((-1,) + x.shape[2:]), tree)
+
+    @jax.jit
+    def every_way(args):
+        shared = jax.vmap(batch, in_axes=(None,) + (0,) * (len(args) - 1))(args[0][0],
+                                                                           *args[1:])
+        return (jax.lax.map(one, args), jax.vmap(batch)(*args),
+                whole(jax.vmap(jax.vmap(batch))(*halves(args))),
+                jax.lax.map(one, (jnp.broadcast_to(args[0][0], (lanes,)),) + args[1:]), shared)
+
+    alone, batched, nested, alone_shared, shared = every_way(args)
+    chex.assert_trees_all_equal(batched, alone)
+    chex.assert_trees_all_equal(nested, jax.tree_util.tree_map(lambda x: x[:lanes - 1], alone))
+    chex.assert_trees_all_equal(shared, alone_shared)
+    assert (alone.attempts[~active] == 0).all()
+    assert ((alone.attempts == 4) & ~alone.found & active).any()  # some ran out of attempts
+    assert (alone.attempts > 1).any() and alone.found.any()
+
+
 def cell_by_cell_sample(key, height, width, density, start=None, goal=None, max_attempts=50):
     """RandomMap (A.2.2) cell by cell, with :func:`maps.sample_map`'s draws: the blob fill of
     test_bitgrid, the start and goal written over it, the path test by SciPy's labels."""
