@@ -49,7 +49,7 @@ def _rollout(reset, step):
         def body(carry, key):
             state, total = carry
             k_action, k_step = jax.random.split(key)
-            actions = (jax.random.bits(k_action, (ENVS,)) >> 30).astype(jnp.int32)
+            actions = (jax.random.bits(k_action, (ENVS,), jnp.uint32) >> 30).astype(jnp.int32)
             obs, state, reward, *_ = jax.vmap(step)(jax.random.split(k_step, ENVS), state,
                                                    actions)
             return (state, total + reward.sum() + obs.sum()), None

@@ -127,8 +127,7 @@ OBSERVATIONS = ("position", "patch", "onehot")
 
 RESTART_WIDTH = 8
 """Episode starts a batched :meth:`GridWorld.step` makes at once, on the maps they keep or
-were just redrawn, where map redraws are made one at a time, since a map draw under ``vmap``
-runs as long as the slowest lane's (RESULTS.md items 74 and 88)."""
+were just redrawn (RESULTS.md items 74 and 88)."""
 
 
 EPISODE_FIELDS = ("position", "time", "episode")
@@ -137,10 +136,11 @@ EPISODE_FIELDS = ("position", "time", "episode")
 
 def _redraw_where(env: GridWorld, key, state: EnvState, params: EnvParams, ended):
     """The map redraws of ``vmap`` of ``env.start_episode(key, state, params, ended)``
-    alone, one lane at a time (a map draw under ``vmap`` runs as long as the slowest lane's;
-    RESULTS.md item 88). Each writes the lane's new map and nothing else, so that XLA
-    updates the batch's maps in place (reading a lane's old map for a failed draw cost
-    two copies of every lane's, RESULTS.md item 93). Arguments have a leading batch axis."""
+    alone, one lane at a time: a step has few lanes due, mostly one or none, and a draw of
+    several lanes at once lasts as long as the slowest of them (RESULTS.md item 88). Each
+    writes the lane's new map and nothing else, so that XLA updates the batch's maps in
+    place (reading a lane's old map for a failed draw cost two copies of every lane's,
+    RESULTS.md item 93). Arguments have a leading batch axis."""
     lanes = ended.shape[0]
     due = ended & jax.vmap(env.redraw_due)(state, params)
 
@@ -169,7 +169,7 @@ def _restart_where(env: GridWorld, key, state: EnvState, params: EnvParams, ende
 
     def restart_some(carry):
         written, left = carry
-        picked = jnp.nonzero(left, size=RESTART_WIDTH, fill_value=lanes)[0]
+        picked = jnp.nonzero(left, size=min(RESTART_WIDTH, lanes), fill_value=lanes)[0]
         take = lambda tree: jax.tree_util.tree_map(
             lambda x: x[jnp.minimum(picked, lanes - 1)], tree)
         started = jax.vmap(lambda *args: env.start_episode(*args, redrawn=True))(

@@ -21,8 +21,8 @@ from jax.custom_batching import custom_vmap
 from gridjax import bitgrid
 from gridjax.validation import check_range
 
-__all__ = ["check_found", "check_playable", "DEFAULT_MAX_ATTEMPTS", "distance_field", "EMPTY",
-           "DRAW_WIDTH", "fill_target", "GENERATORS", "GOAL", "goal_position", "MapSample", "MOVES",
+__all__ = ["check_found", "check_playable", "DEFAULT_MAX_ATTEMPTS", "distance_field", "DRAW_WIDTH",
+           "EMPTY", "fill_target", "GENERATORS", "GOAL", "goal_position", "MapSample", "MOVES",
            "NUM_ACTIONS", "OBSTACLE", "optimal_distance", "parse", "playable", "random_map",
            "sample_map", "START", "to_text"]
 
@@ -244,10 +244,11 @@ def _random_cell(key, height: int, width: int) -> jax.Array:
 
 
 DRAW_WIDTH = 32
-"""Attempts a batched :func:`sample_map` makes at once: the lanes still drawing are gathered
-this many at a time for their next attempt, so a batch's draws last about as long as all its
-attempts at this width, not as its slowest lane's count of whole-batch attempts
-(benchmarks/RESULTS.md item 96)."""
+"""Attempts a batched :func:`sample_map` makes at once on the CPU: the lanes still drawing are
+gathered this many at a time for their next attempt, so a batch's draws last about as long
+as all its attempts at this width, not as its slowest lane's count of whole-batch attempts
+(benchmarks/RESULTS.md item 96). On another backend, where a wide step costs about what a
+narrow one does, the gathering is the whole batch."""
 
 
 def sample_map(key, height: int, width: int, density, start=None, goal=None, *,
@@ -321,7 +322,8 @@ def sample_map(key, height: int, width: int, density, start=None, goal=None, *,
             x, (axis_size,) + jnp.shape(x))
         key, density, start, goal, active = jax.tree_util.tree_map(along, args,
                                                                    tuple(in_batched))
-        lanes, width_now = axis_size, min(DRAW_WIDTH, axis_size)
+        lanes = axis_size
+        width_now = min(DRAW_WIDTH, lanes) if jax.default_backend() == "cpu" else lanes
 
         def attempt_some(carry):
             drawing, due = carry
@@ -341,8 +343,9 @@ def sample_map(key, height: int, width: int, density, start=None, goal=None, *,
         return jax.vmap(sample)(*drawing[1:]), MapSample(True, True, True)
 
     cell_or_none = lambda at: no_cell if at is None else jnp.asarray(at).astype(jnp.int32)
-    return draw(key, jnp.asarray(density, jnp.result_type(float)), cell_or_none(start),
-                cell_or_none(goal), jnp.asarray(active))
+    # a map has no derivative in its density, and custom_vmap no reverse-mode rule
+    density = jax.lax.stop_gradient(jnp.asarray(density, jnp.result_type(float)))
+    return draw(key, density, cell_or_none(start), cell_or_none(goal), jnp.asarray(active))
 
 
 def random_map(key, height: int, width: int, density, start=None, goal=None, *,

@@ -241,6 +241,11 @@ def test_a_batched_step_starts_the_ended_episodes_as_one_environment_does(period
     # with a concrete period of 0, the batched step makes no loop of redraws
     concrete = PARAMS.replace(max_steps=3, density=density) if period == 0 else None
     with_concrete = jax.jit(jax.vmap(lambda *args: env.step(*args, concrete)))
+    if concrete is not None:
+        loops = lambda f, *args: str(jax.make_jaxpr(f)(*args)).count("while[")
+        traced = jax.vmap(env.step, in_axes=(0, 0, 0, None))
+        assert (loops(with_concrete, keys[0], state, actions[0])
+                < loops(traced, keys[0], state, actions[0], params))
     ended, mixed = 0, False
     for t in range(steps):
         due = jax.vmap(env.redraw_due, in_axes=(0, None))(state, params)

@@ -307,6 +307,28 @@ def test_a_batch_of_draws_draws_each_lanes_maps_as_one_draw_does(generator, fixe
     assert (alone.attempts > 1).any() and alone.found.any()
 
 
+@pytest.mark.parametrize("max_attempts", [0, 2])
+def test_a_batch_narrower_than_a_gathering_draws_as_one_draw_does(max_attempts):
+    """Fewer lanes than DRAW_WIDTH, ``active`` shared by all lanes, and no attempt at all."""
+    keys = jax.random.split(jax.random.key(23), 3)
+    draw = lambda k: maps.sample_map(k, 6, 6, 0.5, max_attempts=max_attempts, active=True)
+    batched, alone = jax.jit(lambda keys: (jax.vmap(draw)(keys), jax.lax.map(draw, keys)))(keys)
+    chex.assert_trees_all_equal(batched, alone)
+    assert (alone.attempts == 0).all() == (max_attempts == 0)
+
+
+def test_sample_map_can_be_differentiated_through_in_its_density():
+    """A map has no derivative in its density: grad through a draw, alone or batched, sees
+    only what the caller does with the density."""
+    keys = jax.random.split(jax.random.key(24), 5)
+    kept = lambda key, density: jnp.where(maps.sample_map(key, 6, 6, density).found, density,
+                                          0.0)
+    assert float(jax.grad(kept, argnums=1)(keys[0], 0.2)) == 1.0
+    batched = jax.grad(lambda d: jax.vmap(kept, in_axes=(0, None))(keys, d).sum())(0.2)
+    found = jax.vmap(lambda k: maps.sample_map(k, 6, 6, 0.2).found)(keys)
+    assert float(batched) == float(found.sum())
+
+
 def cell_by_cell_sample(key, height, width, density, start=None, goal=None, max_attempts=50):
     """RandomMap (A.2.2) cell by cell, with :func:`maps.sample_map`'s draws: the blob fill of
     test_bitgrid, the start and goal written over it, the path test by SciPy's labels."""
