@@ -198,7 +198,7 @@ def _blob_obstacles(key, height: int, width: int, density) -> jax.Array:
     """
     dtype = jnp.result_type(float)
     n_fill, max_blob = fill_target(height, width, density)
-    rows = np.arange(height)
+    rows = jnp.arange(height)
     max_blobs = 16 * height * width  # a fill needs far fewer; bounds a pathological draw
 
     def cond(carry):
@@ -240,7 +240,7 @@ def _uniforms(keys, dtype) -> jax.Array:
 def _random_cell(key, height: int, width: int) -> jax.Array:
     """A cell drawn uniformly: ``randint`` of each split key below the height, the width."""
     draw = lambda k, n: jax.random.randint(k, (), 0, n, dtype=jnp.int32)
-    return jax.vmap(draw)(jax.random.split(key), jnp.array([height, width], jnp.int32))
+    return jax.vmap(draw)(jax.random.split(key), jnp.stack([jnp.int32(height), jnp.int32(width)]))
 
 
 DRAW_WIDTH = 32
@@ -268,13 +268,12 @@ def sample_map(key, height: int, width: int, density, start=None, goal=None, *,
     if generator not in _OBSTACLE_FILLS:
         raise ValueError(f"generator: {generator!r} is not one of {GENERATORS}")
     fill = _OBSTACLE_FILLS[generator]
-    rows, cols = np.indices((height, width))
-    cell = lambda at: jnp.where((np.arange(height) == at[0])[:, None],
+    # no NumPy arrays in what ``draw`` traces: they would be constants of its call, and
+    # JAX batches those (a draw in a ``lax.cond`` under ``vmap``), which custom_vmap refuses
+    cell = lambda at: jnp.where((jnp.arange(height) == at[0])[:, None],
                                 bitgrid.column_span(at[1], at[1], width), 0)
-    # NumPy constants: ``draw``'s batching rule is traced apart, and may not close over
-    # values traced here
-    no_cell = np.zeros(2, np.int32)
-    no_obstacles = np.zeros((height, bitgrid.words(width)), np.uint32)
+    no_cell = lambda *lanes: jnp.zeros(lanes + (2,), jnp.int32)
+    no_obstacles = lambda *lanes: jnp.zeros(lanes + (height, bitgrid.words(width)), jnp.uint32)
     fixed_start, fixed_goal = start is not None, goal is not None
 
     def attempt(key, density, start, goal):
@@ -297,6 +296,7 @@ def sample_map(key, height: int, width: int, density, start=None, goal=None, *,
         return key, obstacles, s, g, attempts + 1, found, ~found & (attempts + 1 < max_attempts)
 
     def sample(obstacles, s, g, attempts, found) -> MapSample:
+        rows, cols = jnp.arange(height)[:, None], jnp.arange(width)
         grid = jnp.where(bitgrid.unpack(obstacles, width), OBSTACLE, EMPTY)
         grid = jnp.where((rows == s[0]) & (cols == s[1]), START, grid)
         grid = jnp.where((rows == g[0]) & (cols == g[1]), GOAL, grid).astype(jnp.int8)
@@ -309,7 +309,7 @@ def sample_map(key, height: int, width: int, density, start=None, goal=None, *,
             key, *_, attempts, _, _ = carry
             return next_attempt(key, density, start, goal, attempts)
 
-        init = (key, no_obstacles, no_cell, no_cell, jnp.int32(0), jnp.asarray(False),
+        init = (key, no_obstacles(), no_cell(), no_cell(), jnp.int32(0), jnp.asarray(False),
                 active & (max_attempts > 0))
         _, *drawn, _ = jax.lax.while_loop(lambda carry: carry[-1], body, init)
         return sample(*drawn)
@@ -335,14 +335,13 @@ def sample_map(key, height: int, width: int, density, start=None, goal=None, *,
             put = lambda whole, part: whole.at[picked].set(part, mode="drop")
             return (tuple(map(put, drawing, made[:-1])), put(due, made[-1]))
 
-        drawing = (key, jnp.broadcast_to(no_obstacles, (lanes,) + no_obstacles.shape),
-                   jnp.broadcast_to(no_cell, (lanes, 2)), jnp.broadcast_to(no_cell, (lanes, 2)),
+        drawing = (key, no_obstacles(lanes), no_cell(lanes), no_cell(lanes),
                    jnp.zeros(lanes, jnp.int32), jnp.zeros(lanes, bool))
         drawing, _ = jax.lax.while_loop(lambda carry: carry[1].any(), attempt_some,
                                         (drawing, active & (max_attempts > 0)))
         return jax.vmap(sample)(*drawing[1:]), MapSample(True, True, True)
 
-    cell_or_none = lambda at: no_cell if at is None else jnp.asarray(at).astype(jnp.int32)
+    cell_or_none = lambda at: no_cell() if at is None else jnp.asarray(at).astype(jnp.int32)
     # a map has no derivative in its density, and custom_vmap no reverse-mode rule
     density = jax.lax.stop_gradient(jnp.asarray(density, jnp.result_type(float)))
     return draw(key, density, cell_or_none(start), cell_or_none(goal), jnp.asarray(active))

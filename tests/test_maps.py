@@ -270,7 +270,7 @@ def test_a_batch_of_draws_draws_each_lanes_maps_as_one_draw_does(generator, fixe
     """vmap(sample_map), which makes the lanes' next attempts DRAW_WIDTH at a time, against
     one draw at a time (lax.map): more lanes than two gatherings, some inactive, densities
     batched up to 0.6 (draws that exhaust their attempts), start and goal drawn or fixed
-    per lane, a key shared by all lanes, and vmap of vmap."""
+    per lane, a key shared by all lanes, vmap of vmap, and a draw in a batched cond."""
     lanes, height, width = 2 * maps.DRAW_WIDTH + 5, 6, 9
     keys = jax.random.split(jax.random.key(21), lanes)
     density = jnp.linspace(0.0, 0.6, lanes)
@@ -294,12 +294,16 @@ def test_a_batch_of_draws_draws_each_lanes_maps_as_one_draw_does(generator, fixe
     def every_way(args):
         shared = jax.vmap(batch, in_axes=(None,) + (0,) * (len(args) - 1))(args[0][0],
                                                                            *args[1:])
+        # a cond on a batched predicate runs both branches batched, constants included
+        in_cond = jax.vmap(lambda *args: jax.lax.cond(args[1] > 0.3, batch, batch, *args))
         return (jax.lax.map(one, args), jax.vmap(batch)(*args),
                 whole(jax.vmap(jax.vmap(batch))(*halves(args))),
-                jax.lax.map(one, (jnp.broadcast_to(args[0][0], (lanes,)),) + args[1:]), shared)
+                jax.lax.map(one, (jnp.broadcast_to(args[0][0], (lanes,)),) + args[1:]), shared,
+                in_cond(*args))
 
-    alone, batched, nested, alone_shared, shared = every_way(args)
+    alone, batched, nested, alone_shared, shared, in_cond = every_way(args)
     chex.assert_trees_all_equal(batched, alone)
+    chex.assert_trees_all_equal(in_cond, alone)
     chex.assert_trees_all_equal(nested, jax.tree_util.tree_map(lambda x: x[:lanes - 1], alone))
     chex.assert_trees_all_equal(shared, alone_shared)
     assert (alone.attempts[~active] == 0).all()
