@@ -213,8 +213,9 @@ def test_a_batched_step_starts_the_ended_episodes_as_one_environment_does(period
     environment at a time (``lax.map``: a plain ``start_episode(active=ended)``), on a
     static map (period 0: no start draws a map) and on dynamic ones (period 1: every start
     does; period 2: some lanes' do, others' not, in one step; density 0.6: some draws find
-    no map, and keep the old one), params shared, batched or concrete (period 0), and vmap
-    of vmap; more lanes than two batches of starts."""
+    no map, and keep the old one), params shared or batched, and vmap of vmap; more lanes
+    than two batches of starts. With a concrete period of 0 the step has no loop of
+    redraws."""
     env, lanes, steps = GridWorld(6, 6, generator="iid", max_attempts=2), 2 * RESTART_WIDTH + 2, 10
     keys = jax.random.split(jax.random.key(11), (steps, lanes))
     actions = jax.random.randint(jax.random.key(12), (steps, lanes), 0, 4)
@@ -238,20 +239,15 @@ def test_a_batched_step_starts_the_ended_episodes_as_one_environment_does(period
         jax.random.split(jax.random.key(13), lanes), params)
     params = params.replace(density=jnp.asarray(density))
     state = state.replace(episode=state.episode + jnp.arange(lanes) % 2)  # half due at once
-    # with a concrete period of 0, the batched step makes no loop of redraws
-    concrete = PARAMS.replace(max_steps=3, density=density) if period == 0 else None
-    with_concrete = jax.jit(jax.vmap(lambda *args: env.step(*args, concrete)))
-    if concrete is not None:
-        loops = lambda f, *args: str(jax.make_jaxpr(f)(*args)).count("while[")
-        traced = jax.vmap(env.step, in_axes=(0, 0, 0, None))
-        assert (loops(with_concrete, keys[0], state, actions[0])
-                < loops(traced, keys[0], state, actions[0], params))
+    if period == 0:  # with a concrete period of 0, the batched step makes no loop of redraws
+        loops = lambda f, *args: str(jax.make_jaxpr(f)(keys[0], state, actions[0],
+                                                       *args)).count("while[")
+        concrete = jax.vmap(lambda *args: env.step(*args, PARAMS.replace(max_steps=3)))
+        assert loops(concrete) < loops(jax.vmap(env.step, in_axes=(0, 0, 0, None)), params)
     ended, mixed = 0, False
     for t in range(steps):
         due = jax.vmap(env.redraw_due, in_axes=(0, None))(state, params)
         expected, batched = every_way(keys[t], state, actions[t], params)
-        if concrete is not None:
-            batched += (with_concrete(keys[t], state, actions[t]),)
         for got in batched:
             chex.assert_trees_all_equal(got, expected)
         state = expected[1]

@@ -327,10 +327,11 @@ def test_sample_map_can_be_differentiated_through_in_its_density():
     keys = jax.random.split(jax.random.key(24), 5)
     kept = lambda key, density: jnp.where(maps.sample_map(key, 6, 6, density).found, density,
                                           0.0)
-    assert float(jax.grad(kept, argnums=1)(keys[0], 0.2)) == 1.0
-    batched = jax.grad(lambda d: jax.vmap(kept, in_axes=(0, None))(keys, d).sum())(0.2)
-    found = jax.vmap(lambda k: maps.sample_map(k, 6, 6, 0.2).found)(keys)
-    assert float(batched) == float(found.sum())
+    alone, batched, found = jax.jit(lambda keys: (
+        jax.grad(kept, argnums=1)(keys[0], 0.2),
+        jax.grad(lambda d: jax.vmap(kept, in_axes=(0, None))(keys, d).sum())(0.2),
+        jax.vmap(lambda k: maps.sample_map(k, 6, 6, 0.2).found)(keys)))(keys)
+    assert float(alone) == float(found[0]) and float(batched) == float(found.sum())
 
 
 def cell_by_cell_sample(key, height, width, density, start=None, goal=None, max_attempts=50):
