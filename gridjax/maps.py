@@ -247,8 +247,8 @@ DRAW_WIDTH = 32
 """Attempts a batched :func:`sample_map` makes at once on the CPU: the lanes still drawing are
 gathered this many at a time for their next attempt, so a batch's draws last about as long
 as all its attempts at this width, not as its slowest lane's count of whole-batch attempts
-(benchmarks/RESULTS.md item 96). On another backend, where a wide step costs about what a
-narrow one does, the gathering is the whole batch."""
+(benchmarks/RESULTS.md item 96). Where JAX's default backend is another, the gathering is
+the whole batch, as a GPU should want (not measured)."""
 
 
 def sample_map(key, height: int, width: int, density, start=None, goal=None, *,
@@ -268,8 +268,9 @@ def sample_map(key, height: int, width: int, density, start=None, goal=None, *,
     if generator not in _OBSTACLE_FILLS:
         raise ValueError(f"generator: {generator!r} is not one of {GENERATORS}")
     fill = _OBSTACLE_FILLS[generator]
-    # no NumPy arrays in what ``draw`` traces: they would be constants of its call, and
-    # JAX batches those (a draw in a ``lax.cond`` under ``vmap``), which custom_vmap refuses
+    # no constant array (NumPy, or jnp of a list or array, or a tracer closed over) in what
+    # ``draw`` traces, only scalars and jnp-made values: such an array is a constant of its
+    # call, JAX batches those (a draw in a ``lax.cond`` under ``vmap``), custom_vmap refuses
     cell = lambda at: jnp.where((jnp.arange(height) == at[0])[:, None],
                                 bitgrid.column_span(at[1], at[1], width), 0)
     no_cell = lambda *lanes: jnp.zeros(lanes + (2,), jnp.int32)

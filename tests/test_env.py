@@ -214,8 +214,8 @@ def test_a_batched_step_starts_the_ended_episodes_as_one_environment_does(period
     static map (period 0: no start draws a map) and on dynamic ones (period 1: every start
     does; period 2: some lanes' do, others' not, in one step; density 0.6: some draws find
     no map, and keep the old one), params shared or batched, and vmap of vmap; more lanes
-    than two batches of starts. With a concrete period of 0 the step has no loop of
-    redraws."""
+    than two batches of starts. With a concrete period of 0 the step's program has fewer
+    loops than with a traced one: none for redraws."""
     env, lanes, steps = GridWorld(6, 6, generator="iid", max_attempts=2), 2 * RESTART_WIDTH + 2, 10
     keys = jax.random.split(jax.random.key(11), (steps, lanes))
     actions = jax.random.randint(jax.random.key(12), (steps, lanes), 0, 4)
